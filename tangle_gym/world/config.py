@@ -1,0 +1,242 @@
+"""Every physical constant of the picking world, and the named fidelity presets.
+
+All values SI (metres, kilograms, seconds, newtons).  ``default_config(preset)``
+returns a :class:`WorldConfig`; change a field with ``cfg.replace(...)`` or the
+sub-configs' ``dataclasses.replace``.
+
+Where a value comes from the paper it says so; the rest were chosen and
+measured here (docs/performance.md holds the measurements).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "SolverConfig", "ContainerConfig", "TargetConfig", "MagnetConfig", "ProtocolConfig",
+    "HealthConfig", "WorldConfig", "PRESETS", "default_config",
+]
+
+
+def _check_positive(obj, *names):
+    for n in names:
+        v = getattr(obj, n)
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{type(obj).__name__}.{n} must be positive and finite, got {v!r}")
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """MuJoCo numerics.
+
+    Facts measured on MuJoCo 4.0.1 for this millimetre-scale scene: Newton is
+    about 1 s per step at 50+50 bodies, CG went NaN within 0.1 s; PGS with a
+    pyramidal cone and ``implicitfast`` is stable and the fastest.  MuJoCo's
+    default contact softness (solref 0.02 s) lets millimetre bodies sink by
+    about 6 mm, so contacts are much stiffer here.
+    """
+
+    timestep: float = 0.001
+    solver: str = "PGS"
+    iterations: int = 20
+    cone: str = "pyramidal"
+    integrator: str = "implicitfast"
+    solref: tuple = (0.002, 1.0)
+    solimp: tuple = (0.95, 0.99, 0.0005, 0.5, 2.0)
+    margin: float = 0.0
+    gravity: float = 9.81
+    #: put bodies to sleep once still (MuJoCo >= 3.3 islands); settled piles only
+    sleep: bool = False
+
+    def __post_init__(self):
+        _check_positive(self, "timestep", "gravity")
+        if self.timestep > 0.004:
+            raise ValueError("timestep above 4 ms blows up this scene (measured); use <= 0.004 s")
+        if self.solver not in ("PGS", "CG", "Newton"):
+            raise ValueError(f"solver must be PGS, CG or Newton, got {self.solver!r}")
+        if self.cone not in ("pyramidal", "elliptic"):
+            raise ValueError(f"cone must be pyramidal or elliptic, got {self.cone!r}")
+        if self.integrator not in ("Euler", "implicit", "implicitfast", "RK4"):
+            raise ValueError(f"unknown integrator {self.integrator!r}")
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be a positive integer, got {self.iterations!r}")
+
+
+@dataclass(frozen=True)
+class ContainerConfig:
+    """Cylindrical container built from box staves (a mesh tube would collide as
+    its convex hull, i.e. as a solid cylinder).  Paper 2.2.1: diameter 100 mm."""
+
+    diameter: float = 0.100
+    height: float = 0.060
+    wall_thickness: float = 0.004
+    n_staves: int = 24
+    friction: float = 0.5
+
+    def __post_init__(self):
+        _check_positive(self, "diameter", "height", "wall_thickness")
+        if self.n_staves < 8:
+            raise ValueError("n_staves must be >= 8 to approximate a cylinder")
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """Flexible, non-ferromagnetic targets: chains of capsules with ball joints.
+
+    Paper 2.2: length 100 mm, thickness 1 mm; two types, non-spiky (woollen
+    yarn) and spiky (parsley-like stems with short side spikes).  Bending: a
+    joint between links of length l has rotational stiffness EI / l and
+    damping stiffness * damping_time.
+    """
+
+    length: float = 0.100
+    thickness: float = 0.001
+    n_links: int = 10
+    density: float = 1000.0          # kg/m^3 (stems and damp yarn; the paper gives none)
+    bending_stiffness: float = 2e-7  # EI of the non-spiky (yarn) strands, N m^2
+    spiky_bending_stiffness: float = 6e-7  # EI of the spiky (stem) strands, N m^2
+    damping_time: float = 0.01       # s
+    armature: float = 1e-8           # kg m^2 per joint DOF: keeps the explicit springs stable at 1 ms
+    friction: float = 1.0
+    #: spiky targets: one pair of spikes per `spike_every` links, each spike a capsule
+    spike_length: float = 0.006
+    spike_every: int = 1
+    spike_angle_deg: float = 50.0    # angle between spike and stem axis
+
+    def __post_init__(self):
+        _check_positive(self, "length", "thickness", "density", "bending_stiffness", "spiky_bending_stiffness",
+                        "damping_time", "spike_length")
+        if not (isinstance(self.n_links, int) and 2 <= self.n_links <= 100):
+            raise ValueError(f"n_links must be an integer in [2, 100], got {self.n_links!r}")
+        if self.spike_every < 1:
+            raise ValueError("spike_every must be >= 1")
+
+    @property
+    def link_length(self) -> float:
+        return self.length / self.n_links
+
+
+@dataclass(frozen=True)
+class MagnetConfig:
+    """The electromagnet: a disk on a kinematic (mocap) carrier.
+
+    Force law (MuJoCo has no magnetism; applied through ``xfrc_applied``): an
+    energised magnet pulls each ferromagnetic grain vertically upward with
+
+        F = strength * m_grain * g * exp(-d / range) * s(r),
+
+    d the height of the grain's centre of mass below the disk face (clipped at
+    0), r its horizontal distance from the disk axis, and s(r) = 1 inside the
+    disk radius, exp(-(r - R) / range) outside.  ``strength`` is the pull at
+    contact in multiples of the grain's weight.  Off: no force at all.
+    """
+
+    radius: float = 0.045
+    thickness: float = 0.010
+    strength: float = 8.0
+    range: float = 0.015
+    approach_speed: float = 0.15     # m/s
+    lift_speed: float = 0.40         # m/s
+    lift_height: float = 0.115       # m above the container rim at the end of the lift (> strand length)
+    press_depth: float = 0.005       # m the face goes below the top grain: "full contact" presses the cluster
+    start_clearance: float = 0.02    # m above the highest body when the approach starts
+
+    def __post_init__(self):
+        _check_positive(self, "radius", "thickness", "range", "approach_speed", "lift_speed", "lift_height")
+        if not (np.isfinite(self.strength) and 0 <= self.strength <= 200):
+            raise ValueError(f"magnet strength must be in [0, 200] grain weights, got {self.strength!r}")
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """Durations (s) and shaking of the picking protocol (paper 2.2.1 shakes 10 s;
+    the presets shorten it, and the settled pile is cached anyway)."""
+
+    pour_time: float = 0.6
+    shake_time: float = 1.0
+    shake_amplitude: float = 0.002   # m, horizontal
+    shake_frequency: float = 10.0    # Hz
+    settle_time: float = 0.4
+    drop_settle_time: float = 0.25   # after the last grain lands (counted from release)
+    hold_time: float = 0.2
+    max_approach_time: float = 1.0
+
+    def __post_init__(self):
+        for n in ("pour_time", "shake_time", "settle_time", "drop_settle_time", "hold_time", "max_approach_time"):
+            v = getattr(self, n)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"ProtocolConfig.{n} must be >= 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """Thresholds of the numerical health report."""
+
+    max_speed: float = 5.0           # m/s; faster bodies count as an energy blow-up
+    max_penetration: float = 0.0008  # m
+    world_half_width: float = 0.3    # m, the world box is |x|,|y| < this, -0.01 < z < 0.6
+    world_height: float = 0.6
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """All constants of one world.  ``preset`` is informational."""
+
+    preset: str = "default"
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    container: ContainerConfig = field(default_factory=ContainerConfig)
+    targets: TargetConfig = field(default_factory=TargetConfig)
+    magnet: MagnetConfig = field(default_factory=MagnetConfig)
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    health: HealthConfig = field(default_factory=HealthConfig)
+
+    def replace(self, **changes) -> "WorldConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def key(self, *parts) -> str:
+        """Stable hash of the physics (and ``parts``), for caches."""
+        from .. import __version__
+
+        blob = json.dumps([__version__, self.to_dict(), [str(p) for p in parts]], sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def _reference() -> WorldConfig:
+    return WorldConfig(
+        preset="reference",
+        solver=SolverConfig(timestep=0.0005, iterations=50),
+        targets=TargetConfig(n_links=20),
+        magnet=MagnetConfig(lift_speed=0.2),
+        protocol=ProtocolConfig(pour_time=0.8, shake_time=2.0, settle_time=0.5, drop_settle_time=0.35, hold_time=0.3),
+    )
+
+
+def _default() -> WorldConfig:
+    return WorldConfig(preset="default")
+
+
+def _fast() -> WorldConfig:
+    return WorldConfig(
+        preset="fast",
+        solver=SolverConfig(timestep=0.001, iterations=10),
+        targets=TargetConfig(n_links=8),
+        protocol=ProtocolConfig(shake_time=0.6, settle_time=0.3, drop_settle_time=0.2, hold_time=0.15),
+    )
+
+
+PRESETS = {"fast": _fast, "default": _default, "reference": _reference}
+
+
+def default_config(preset: str = "default") -> WorldConfig:
+    """The named fidelity preset: ``fast`` (RL training), ``default``, ``reference``
+    (the converged setting errors are measured against)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; known: {sorted(PRESETS)}")
+    return PRESETS[preset]()

@@ -1,0 +1,141 @@
+"""Numerical health report of a simulated phase.
+
+Watches, for each phase: MuJoCo warnings (``data.warning``), NaN/inf in the
+state, kinetic blow-up (a body faster than ``HealthConfig.max_speed``),
+bodies outside the world box or below the floor, grains inside the container
+wall, and the deepest contact penetration.  Reports are returned with every
+result, never discarded.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import mujoco
+import numpy as np
+
+__all__ = ["PhaseHealth", "HealthReport", "HealthMonitor"]
+
+_WARNING_NAMES = [w.name for w in sorted(mujoco.mjtWarning.__members__.values(), key=int) if w.name != "mjNWARNING"]
+
+
+@dataclass
+class PhaseHealth:
+    """Health of one phase.  ``ok`` is False when anything went wrong."""
+
+    phase: str
+    steps: int = 0
+    warnings: dict = field(default_factory=dict)
+    nan: bool = False
+    max_speed: float = 0.0
+    speed_blowup: bool = False
+    escaped: int = 0
+    below_floor: int = 0
+    grains_in_wall: int = 0
+    max_penetration: float = 0.0
+    penetration_exceeded: bool = False
+
+    @property
+    def ok(self) -> bool:
+        return not (self.warnings or self.nan or self.speed_blowup or self.escaped or self.below_floor
+                    or self.grains_in_wall or self.penetration_exceeded)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["ok"] = self.ok
+        return d
+
+
+@dataclass
+class HealthReport:
+    """Per-phase health of one run (pile generation or pick)."""
+
+    phases: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(p.ok for p in self.phases)
+
+    @property
+    def problems(self) -> list:
+        """Human-readable list of what went wrong, empty when healthy."""
+        out = []
+        for p in self.phases:
+            if p.ok:
+                continue
+            bits = [f"{k} x{v}" for k, v in p.warnings.items()]
+            bits += [n for n in ("nan", "speed_blowup", "penetration_exceeded") if getattr(p, n)]
+            bits += [f"{n}={getattr(p, n)}" for n in ("escaped", "below_floor", "grains_in_wall") if getattr(p, n)]
+            out.append(f"{p.phase}: " + ", ".join(bits))
+        return out
+
+    def to_dict(self) -> dict:
+        return {"ok": self.ok, "problems": self.problems, "phases": [p.to_dict() for p in self.phases]}
+
+    def extend(self, other: "HealthReport") -> "HealthReport":
+        return HealthReport(self.phases + other.phases)
+
+
+class HealthMonitor:
+    """Samples a running simulation; one instance per scene."""
+
+    def __init__(self, scene):
+        self.scene = scene
+        m = scene.model
+        cfg = scene.cfg.health
+        self.cfg = cfg
+        jt = m.jnt_type
+        free = np.flatnonzero(jt == mujoco.mjtJoint.mjJNT_FREE)
+        self.free_dof = np.concatenate([m.jnt_dofadr[free][:, None] + np.arange(3)]).ravel() if len(free) else np.zeros(0, int)
+        self.dyn_bodies = np.flatnonzero(m.body_dofnum > 0)
+        self.floor_z = -scene.cfg.container.wall_thickness
+        self.r_in = scene.cfg.container.diameter / 2
+        self.wall_h = scene.cfg.container.height
+        self._phase = None
+        self._warn0 = None
+
+    def begin(self, data, phase: str):
+        self._phase = PhaseHealth(phase)
+        self._warn0 = np.array([data.warning[i].number for i in range(len(_WARNING_NAMES))])
+
+    def sample(self, data, steps: int = 0):
+        """Cheap check, called every few steps."""
+        p = self._phase
+        p.steps += steps
+        if self.free_dof.size:
+            v = np.abs(data.qvel[self.free_dof])
+            vmax = float(v.max())
+            if not np.isfinite(vmax):
+                p.nan = True
+            else:
+                p.max_speed = max(p.max_speed, vmax * np.sqrt(3))
+        if data.ncon:
+            d = data.contact.dist[: data.ncon]
+            pen = float(-d.min())
+            if np.isfinite(pen):
+                p.max_penetration = max(p.max_penetration, pen)
+
+    def end(self, data) -> PhaseHealth:
+        p = self._phase
+        self.sample(data)
+        warn = np.array([data.warning[i].number for i in range(len(_WARNING_NAMES))]) - self._warn0
+        p.warnings = {_WARNING_NAMES[i]: int(w) for i, w in enumerate(warn) if w > 0}
+        if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
+            p.nan = True
+        c = self.cfg
+        p.speed_blowup = p.max_speed > c.max_speed
+        p.penetration_exceeded = p.max_penetration > c.max_penetration
+        x = data.xpos[self.dyn_bodies]
+        if np.all(np.isfinite(x)):
+            outside = (np.abs(x[:, 0]) > c.world_half_width) | (np.abs(x[:, 1]) > c.world_half_width) | (x[:, 2] > c.world_height)
+            p.escaped = int(outside.sum())
+            p.below_floor = int((x[:, 2] < self.floor_z - 0.002).sum())
+        sc = self.scene
+        if sc.n_grains:
+            # a grain whose centre is inside the wall ring below the rim went through the wall
+            g = data.xpos[sc.grain_body]
+            cpos = data.mocap_pos[sc.container_mocap]
+            r = np.hypot(g[:, 0] - cpos[0], g[:, 1] - cpos[1])
+            t = sc.cfg.container.wall_thickness
+            p.grains_in_wall = int(((r > self.r_in) & (r < self.r_in + t) & (g[:, 2] < self.wall_h)).sum())
+        self._phase = None
+        return p

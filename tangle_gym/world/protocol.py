@@ -1,0 +1,501 @@
+"""The picking protocol: pour, shake, drop, approach, energise, lift, hold, count.
+
+Paper 2.2.1: targets are poured into a 100 mm cylinder and shaken; grains
+are poured with random positions and orientations on top; an electromagnet
+approaches, stops on full contact, is energised, pulls only the grains and
+lifts them with the targets entangled to them.
+
+Two shortcuts keep a pick cheap, both exact or measured:
+
+* the settled target pile (pour + shake + settle) depends on nothing the
+  agent chooses, so it is made once per (seed, target type, count, config)
+  and cached (:mod:`tangle_gym.world.cache`);
+* the grains' free fall from the release height is ballistic (no contacts,
+  MuJoCo has no air drag): it is solved analytically and the grains start just
+  above the pile with the velocity they would have reached.  Its duration is
+  still counted in ``sim_time``.
+
+All times in seconds, lengths in metres.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..geometry import GrainSpec
+from .config import WorldConfig
+from .health import HealthMonitor, HealthReport
+from .scene import TARGET_TYPES, Scene, build_scene
+
+__all__ = ["Pile", "PickParams", "PickResult", "make_pile", "pick", "picked_targets", "remaining_pile", "place_targets",
+           "grain_polylines", "pick_scene", "DROP_HEIGHT_RANGE", "ENERGISE_DELAY_RANGE", "DWELL_RANGE",
+           "GRAIN_COUNT_RANGE"]
+
+#: Valid ranges of the pick parameters (inclusive).
+DROP_HEIGHT_RANGE = (0.0, 0.20)       # m above the pile top (lowest grain point at release)
+ENERGISE_DELAY_RANGE = (-0.2, 0.5)    # s relative to full contact; negative: during the approach
+DWELL_RANGE = (0.0, 0.5)              # s energised at the pile before the lift starts
+GRAIN_COUNT_RANGE = (1, 200)
+
+_SAMPLE_EVERY = 10
+_PICK_CLEARANCE = 0.005  # m: a picked target's lowest link is this far above the container rim
+
+
+@dataclass
+class Pile:
+    """A settled target pile: the targets' state, ready to copy into a pick scene.
+
+    Attributes:
+        n_targets, target_type, seed: what was poured.
+        qpos: (n_target_qpos,) targets' joint positions.
+        top: pile top height (m): highest target link centre.
+        height: mean target link height (m).
+        health: :class:`HealthReport` of pour, shake and settle.
+        sim_time, wall_time: cost of making it (s).
+        key: cache key.
+    """
+
+    n_targets: int
+    target_type: str
+    seed: int
+    qpos: np.ndarray
+    top: float
+    height: float
+    health: HealthReport
+    sim_time: float
+    wall_time: float
+    key: str = ""
+
+
+@dataclass(frozen=True)
+class PickParams:
+    """What the picker chooses (see the module's ``*_RANGE`` constants).
+
+    Attributes:
+        grain: the :class:`GrainSpec` (type, size, material) of every grain.
+        grain_count: number of grains N_g dropped.
+        drop_height: release height of the grains' lowest point above the pile top (m).
+        energise_delay: energising time relative to full contact (s); negative
+            values energise during the approach, that long before contact.
+        dwell: time the energised magnet rests on the pile before lifting (s).
+        magnet_strength: pull at contact in grain weights (None: the config's).
+    """
+
+    grain: GrainSpec
+    grain_count: int = 100
+    drop_height: float = 0.10
+    energise_delay: float = 0.0
+    dwell: float = 0.1
+    magnet_strength: float | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.grain, GrainSpec):
+            raise TypeError(f"grain must be a GrainSpec, got {type(self.grain).__name__}")
+        n = self.grain_count
+        if isinstance(n, bool) or int(n) != n or not GRAIN_COUNT_RANGE[0] <= n <= GRAIN_COUNT_RANGE[1]:
+            raise ValueError(f"grain_count must be an integer in {GRAIN_COUNT_RANGE}, got {n!r}")
+        object.__setattr__(self, "grain_count", int(n))
+        for name, (lo, hi) in (("drop_height", DROP_HEIGHT_RANGE), ("energise_delay", ENERGISE_DELAY_RANGE),
+                               ("dwell", DWELL_RANGE)):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"{name} must be in [{lo}, {hi}], got {v!r}")
+        if self.magnet_strength is not None and not (np.isfinite(self.magnet_strength) and 0 <= self.magnet_strength <= 200):
+            raise ValueError(f"magnet_strength must be in [0, 200], got {self.magnet_strength!r}")
+
+
+@dataclass
+class PickResult:
+    """Outcome of one pick.
+
+    Attributes:
+        picked: (N_t,) bool, targets lifted clear of the pile and container.
+        n_picked: picked.sum().
+        picking_ratio: n_picked / N_t.
+        grains_lifted: ferromagnetic grains above the rim at the end of the hold.
+        grains_lost: grains dropped (N_g - grains_lifted).
+        health: :class:`HealthReport` of the pick phases (the pile's are in ``pile.health``).
+        sim_time: simulated seconds, analytic free fall included.
+        wall_time: seconds of wall time for the pick (pile not included).
+        phase_times: simulated seconds per phase.
+        target_link_pos: (N_t, n_links, 3) final link positions (m).
+        grain_pos: (N_g, 3) final grain positions (m).
+        rim_height: container rim height (m) used by the pick rule.
+        contact_time: simulated time of full contact (s from the start of the approach).
+    """
+
+    picked: np.ndarray
+    n_picked: int
+    picking_ratio: float
+    grains_lifted: int
+    grains_lost: int
+    health: HealthReport
+    sim_time: float
+    wall_time: float
+    phase_times: dict = field(default_factory=dict)
+    target_link_pos: np.ndarray = None
+    grain_pos: np.ndarray = None
+    rim_height: float = 0.0
+    contact_time: float = 0.0
+    target_qpos: np.ndarray = None
+
+
+# ----------------------------------------------------------------------------- placement
+def _arc_radii(cfg: WorldConfig) -> np.ndarray:
+    L = cfg.targets.length
+    r_in = cfg.container.diameter / 2
+    r_max = r_in - max(0.006, cfg.targets.spike_length)
+    r_min = 1.08 * L / (2 * np.pi)
+    if r_max < r_min:
+        return np.array([r_max])
+    n = int(np.floor((r_max - r_min) / 0.011)) + 1
+    return np.linspace(r_max, r_min, n)
+
+
+def place_targets(scene: Scene, rng: np.random.Generator, z0: float = 0.004) -> np.ndarray:
+    """Initial, non-overlapping target poses for pouring, vectorised.
+
+    Each strand starts as a horizontal circular arc (the chain's joints all
+    turn by l / R about the vertical), on concentric radii that fit the
+    container, with random radius jitter, start angle, sense, small random
+    out-of-plane waviness, and layers stacked upward.
+
+    Returns:
+        (n_target_qpos,) qpos prefix.
+    """
+    cfg = scene.cfg
+    n = scene.n_targets
+    nl = cfg.targets.n_links
+    l = cfg.targets.link_length
+    radii = _arc_radii(cfg)
+    per_layer = len(radii)
+    layer = np.arange(n) // per_layer
+    ring = np.arange(n) % per_layer
+    R = radii[ring] + rng.uniform(-0.0015, 0.0015, n)
+    alpha = rng.uniform(0, 2 * np.pi, n)
+    sense = rng.choice([-1.0, 1.0], n)
+    spacing = 3.0 * cfg.targets.thickness + (0.001 if scene.target_type == "spiky" else 0.0)
+    z = z0 + layer * spacing
+    start = np.column_stack([R * np.cos(alpha), R * np.sin(alpha), z])
+    psi = alpha + sense * np.pi / 2
+    qroot = Rotation.from_euler("z", psi[:, None]).as_quat(scalar_first=True)
+    theta = sense * 2 * np.arcsin(np.clip(l / (2 * R), -1, 1))  # chord turn angle
+    pitch = rng.normal(0, 0.02, (n, nl - 1))
+    # joint rotation: yaw theta, small pitch waviness
+    rot = Rotation.from_euler("zy", np.stack([np.repeat(theta[:, None], nl - 1, 1), pitch], -1).reshape(-1, 2))
+    qj = rot.as_quat(scalar_first=True).reshape(n, nl - 1, 4)
+    q = np.concatenate([start, qroot, qj.reshape(n, -1)], axis=1)
+    return q.ravel()
+
+
+def _grain_extent(scene: Scene) -> np.ndarray:
+    """(N_g,) circumscribed radius of each grain's geometry about its body origin (m)."""
+    return np.array([np.linalg.norm(v, axis=1).max() + gs.thickness / 2
+                     for v, gs in zip(scene.grain_local_vertices, scene.grain_specs)])
+
+
+def _place_grains(scene: Scene, rng: np.random.Generator, bottom: float) -> tuple[np.ndarray, np.ndarray]:
+    """Random, non-overlapping grain poses in a column whose lowest point is at ``bottom``.
+
+    Grains get uniformly random yaw and a tilt of up to 35 degrees from the
+    horizontal, in a square grid of cells inside the container; cells are
+    filled in random order layer by layer.  Returns (pos (N,3), quat (N,4)).
+    """
+    cfg = scene.cfg
+    n = scene.n_grains
+    ext = _grain_extent(scene)
+    cell = 2 * ext.max() * 1.02
+    r_avail = cfg.container.diameter / 2 - ext.max() - 0.001
+    k = int(np.floor(r_avail / cell))
+    ij = np.array([(i, j) for i in range(-k - 1, k + 2) for j in range(-k - 1, k + 2)], float) * cell
+    ij = ij[np.hypot(ij[:, 0], ij[:, 1]) <= max(r_avail, 0.0)]
+    if len(ij) == 0:
+        ij = np.zeros((1, 2))
+    tilt_max = np.deg2rad(35)
+    dz = 2 * ext.max() * np.sin(tilt_max) + 2 * max(gs.thickness for gs in scene.grain_specs) + 0.001
+    n_layers = int(np.ceil(n / len(ij)))
+    order = np.concatenate([rng.permutation(len(ij)) for _ in range(n_layers)])[:n]
+    layer = np.arange(n) // len(ij)
+    xy = ij[order] + rng.uniform(-1, 1, (n, 2)) * 0.02 * cell
+    z = bottom + dz / 2 + layer * dz
+    yaw = rng.uniform(0, 2 * np.pi, n)
+    tilt = rng.uniform(-tilt_max, tilt_max, (n, 2))
+    flip = rng.choice([0, np.pi], n)
+    rot = Rotation.from_euler("zyx", np.column_stack([yaw, tilt[:, 0], tilt[:, 1] + flip]))
+    return np.column_stack([xy, z]), rot.as_quat(scalar_first=True)
+
+
+def _grain_tops(scene: Scene, data) -> np.ndarray:
+    """(N_g,) height of each grain's highest surface point (m)."""
+    if not scene.n_grains:
+        return np.zeros(0)
+    tops = np.empty(scene.n_grains)
+    for i, (b, v, gs) in enumerate(zip(scene.grain_body, scene.grain_local_vertices, scene.grain_specs)):
+        tops[i] = (data.xpos[b, 2] + v @ data.xmat[b, 6:9]).max() + gs.thickness / 2
+    return tops
+
+
+def grain_polylines(scene: Scene, data: mujoco.MjData) -> list:
+    """World-frame centre-line vertices of every grain, one (V_i, 3) array each (m)."""
+    out = []
+    for b, v in zip(scene.grain_body, scene.grain_local_vertices):
+        out.append(data.xpos[b] + v @ data.xmat[b].reshape(3, 3).T)
+    return out
+
+
+# ----------------------------------------------------------------------------- stepping
+def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float, report: HealthReport,
+         control=None, until=None, min_time: float = 0.0, observer=None) -> float:
+    """Step ``duration`` seconds (or until ``until(data)`` after ``min_time``); returns simulated time."""
+    m = scene.model
+    dt = m.opt.timestep
+    n = int(round(duration / dt))
+    monitor.begin(data, phase)
+    k = 0
+    while k < n:
+        if control is not None:
+            control(data, k * dt)
+            mujoco.mj_step(m, data)
+            k += 1
+            if k % _SAMPLE_EVERY:
+                continue
+        else:
+            step = min(_SAMPLE_EVERY, n - k)
+            mujoco.mj_step(m, data, nstep=step)
+            k += step
+        monitor.sample(data, _SAMPLE_EVERY)
+        if observer is not None:
+            observer(phase, scene, data)
+        if until is not None and k * dt >= min_time and until(data):
+            break
+    report.phases.append(monitor.end(data))
+    return k * dt
+
+
+def _new_data(scene: Scene) -> mujoco.MjData:
+    d = mujoco.MjData(scene.model)
+    return d
+
+
+def _target_link_pos(scene: Scene, data) -> np.ndarray:
+    return data.xpos[scene.target_bodies].copy() if scene.n_targets else np.zeros((0, 0, 3))
+
+
+# ----------------------------------------------------------------------------- pile
+def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> Pile:
+    """Pour ``n_targets`` strands into the container, shake and let them settle.
+
+    Uncached; use :class:`tangle_gym.world.cache.PileCache` (the world's
+    ``World.pile``) to reuse piles.
+    """
+    if target_type not in TARGET_TYPES:
+        raise ValueError(f"unknown target type {target_type!r}; known: {TARGET_TYPES}")
+    if isinstance(n_targets, bool) or int(n_targets) != n_targets or not 1 <= n_targets <= 400:
+        raise ValueError(f"n_targets must be an integer in [1, 400], got {n_targets!r}")
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    scene = build_scene(cfg, (), int(n_targets), target_type)
+    data = _new_data(scene)
+    data.qpos[: scene.n_target_qpos] = place_targets(scene, rng)
+    mujoco.mj_forward(scene.model, data)
+    mon = HealthMonitor(scene)
+    rep = HealthReport()
+    p = cfg.protocol
+    sim = _run(scene, data, mon, "pour", p.pour_time, rep)
+    A, f = p.shake_amplitude, p.shake_frequency
+    phase0 = rng.uniform(0, 2 * np.pi)
+    ci = scene.container_mocap
+
+    def shake(d, t):
+        w = 2 * np.pi * f * t + phase0
+        d.mocap_pos[ci, 0] = A * np.sin(w)
+        d.mocap_pos[ci, 1] = A * np.cos(w) - A * np.cos(phase0)
+
+    sim += _run(scene, data, mon, "shake", p.shake_time, rep, control=shake)
+    data.mocap_pos[ci] = 0.0
+    sim += _run(scene, data, mon, "settle", p.settle_time, rep)
+    z = data.xpos[scene.target_bodies][..., 2]
+    return Pile(int(n_targets), target_type, int(seed), data.qpos[: scene.n_target_qpos].copy(), float(z.max()),
+                float(z.mean()), rep, sim, time.perf_counter() - t0, cfg.key("pile", n_targets, target_type, seed))
+
+
+# ----------------------------------------------------------------------------- pick
+def picked_targets(link_pos: np.ndarray, rim_height: float, clearance: float = _PICK_CLEARANCE) -> np.ndarray:
+    """The pick rule: a target is picked when *every* one of its link centres is
+    more than ``clearance`` above the container rim at the end of the hold
+    (lifted clear of the pile and of the container).
+
+    Args:
+        link_pos: (N_t, n_links, 3) link positions (m).
+        rim_height: container rim height (m).
+
+    Returns:
+        (N_t,) bool.
+    """
+    link_pos = np.asarray(link_pos, dtype=float)
+    if link_pos.ndim != 3 or link_pos.shape[2] != 3:
+        raise ValueError(f"link_pos must have shape (N_t, n_links, 3), got {link_pos.shape}")
+    return link_pos[..., 2].min(axis=1) > rim_height + clearance
+
+
+def pick_scene(cfg: WorldConfig, pile: Pile, params: PickParams) -> Scene:
+    """The (uncached) scene of a pick: the pile's targets, the grains and the magnet."""
+    return build_scene(cfg, [params.grain] * params.grain_count, pile.n_targets, pile.target_type, magnet=True)
+
+
+def magnet_force(scene: Scene, data, strength: float, face_z: float, axis_xy) -> np.ndarray:
+    """(N_g,) upward magnet force on each grain (N), see :class:`MagnetConfig`."""
+    mc = scene.cfg.magnet
+    pos = data.xipos[scene.grain_body]
+    d = face_z - pos[:, 2]
+    r = np.hypot(pos[:, 0] - axis_xy[0], pos[:, 1] - axis_xy[1])
+    s = np.exp(-np.maximum(r - mc.radius, 0.0) / mc.range)
+    w = scene.model.body_mass[scene.grain_body] * scene.cfg.solver.gravity
+    f = strength * w * np.exp(-d / mc.range) * s
+    # a grain above the disk face (beside or on top of the magnet) is not pulled up
+    above = pos[:, 2] > face_z
+    return np.where(scene.ferromagnetic & ~above, f, 0.0)
+
+
+def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Scene | None = None,
+         observer=None) -> PickResult:
+    """Simulate one pick on a settled pile: drop, approach, energise, lift, hold, count.
+
+    Args:
+        cfg: world constants (must be the pile's).
+        pile: a settled :class:`Pile`.
+        params: the picker's choices.
+        seed: seeds the grains' random positions and orientations.
+        scene: a pre-built scene for (pile, params), e.g. from a cache.
+        observer: optional ``observer(phase, scene, data)`` called every few
+            steps (rendering, video); it must not modify ``data``.
+    """
+    t_wall = time.perf_counter()
+    if pile.key and pile.key != cfg.key("pile", pile.n_targets, pile.target_type, pile.seed):
+        raise ValueError("the pile was made with another configuration than cfg")
+    rng = np.random.default_rng(seed)
+    scene = scene if scene is not None else pick_scene(cfg, pile, params)
+    m = scene.model
+    data = _new_data(scene)
+    data.qpos[: scene.n_target_qpos] = pile.qpos
+    mon = HealthMonitor(scene)
+    rep = HealthReport()
+    g = cfg.solver.gravity
+    mc = cfg.magnet
+    strength = mc.strength if params.magnet_strength is None else params.magnet_strength
+    times = {}
+
+    # --- drop: analytic free fall, then simulated impact and settling
+    gap = 0.002
+    pos, quat = _place_grains(scene, rng, pile.top + cfg.targets.thickness / 2 + gap)
+    fall = max(params.drop_height - gap, 0.0)
+    v0 = np.sqrt(2 * g * fall)
+    times["free_fall"] = v0 / g
+    for i in range(scene.n_grains):
+        a = scene.grain_qadr[i]
+        data.qpos[a:a + 3] = pos[i]
+        data.qpos[a + 3:a + 7] = quat[i]
+        data.qvel[scene.grain_dadr[i] + 2] = -v0
+    data.mocap_pos[scene.magnet_mocap] = [0, 0, pos[:, 2].max() + 0.1]
+    mujoco.mj_forward(m, data)
+    gd = scene.grain_dadr[:, None] + np.arange(3)
+
+    def grains_still(d):
+        return float(np.abs(d.qvel[gd]).max()) < 0.03
+
+    p = cfg.protocol
+    column = pos[:, 2].max() - pos[:, 2].min()
+    t_col = column / max(v0, 0.3) + np.sqrt(2 * column / g)
+    times["drop"] = _run(scene, data, mon, "drop", p.drop_settle_time + t_col + 0.5, rep, until=grains_still,
+                         min_time=p.drop_settle_time, observer=observer)
+
+    # --- approach: descend until the face is press_depth below the top of the grains under the disk
+    mi = scene.magnet_mocap
+    ext = _grain_extent(scene)
+    floor_stop = cfg.targets.thickness
+
+    def stop_height(d):
+        tops = _grain_tops(scene, d)
+        gp = d.xpos[scene.grain_body]
+        under = np.hypot(gp[:, 0], gp[:, 1]) < mc.radius + ext
+        under &= tops < cfg.container.height + 0.05
+        if not under.any():
+            return floor_stop
+        return max(float(tops[under].max()) - mc.press_depth, floor_stop)
+
+    z_stop = stop_height(data)
+    z_start = z_stop + mc.start_clearance
+    data.mocap_pos[mi] = [0, 0, z_start]
+    state = {"on": False, "t_on": None, "contact": None}
+    t_to_contact = (z_start - z_stop) / mc.approach_speed
+    # energise during the approach when the delay is negative
+    t_energise = t_to_contact + params.energise_delay
+    xy = (0.0, 0.0)
+
+    def apply_magnet(d, face):
+        if state["on"]:
+            d.xfrc_applied[scene.grain_body, 2] = magnet_force(scene, d, strength, face, xy)
+        else:
+            d.xfrc_applied[scene.grain_body, 2] = 0.0
+
+    def approach(d, t):
+        z = max(z_start - mc.approach_speed * t, z_stop)
+        d.mocap_pos[mi, 2] = z
+        if not state["on"] and t >= t_energise:
+            state["on"], state["t_on"] = True, t
+        apply_magnet(d, z)
+
+    t_rest = max(t_to_contact, t_energise) + params.dwell
+    times["approach"] = _run(scene, data, mon, "approach", min(t_rest, t_to_contact + p.max_approach_time), rep,
+                             control=approach, observer=observer)
+    # --- lift
+    z_top = cfg.container.height + mc.lift_height
+    z0 = float(data.mocap_pos[mi, 2])
+    if not state["on"]:  # a dwell shorter than the delay: energise now
+        state["on"] = True
+
+    def lift(d, t):
+        z = min(z0 + mc.lift_speed * t, z_top)
+        d.mocap_pos[mi, 2] = z
+        apply_magnet(d, z)
+
+    times["lift"] = _run(scene, data, mon, "lift", (z_top - z0) / mc.lift_speed, rep, control=lift, observer=observer)
+
+    def hold(d, t):
+        apply_magnet(d, z_top)
+
+    times["hold"] = _run(scene, data, mon, "hold", p.hold_time, rep, control=hold, observer=observer)
+
+    # --- count
+    rim = cfg.container.height
+    links = _target_link_pos(scene, data)
+    picked = picked_targets(links, rim)
+    gpos = data.xpos[scene.grain_body].copy()
+    lifted = int(((gpos[:, 2] > rim + _PICK_CLEARANCE) & scene.ferromagnetic).sum())
+    n_picked = int(picked.sum())
+    return PickResult(
+        picked=picked, n_picked=n_picked, picking_ratio=n_picked / max(pile.n_targets, 1),
+        grains_lifted=lifted, grains_lost=scene.n_grains - lifted, health=rep,
+        sim_time=float(sum(times.values())), wall_time=time.perf_counter() - t_wall, phase_times=times,
+        target_link_pos=links, grain_pos=gpos, rim_height=rim, contact_time=t_to_contact,
+        target_qpos=data.qpos[: scene.n_target_qpos].copy(),
+    )
+
+
+def remaining_pile(cfg: WorldConfig, pile: Pile, result: PickResult) -> Pile | None:
+    """The pile left in the bin after ``result``: unpicked targets as they fell
+    (velocities dropped), picked ones removed.  Grains are not left behind (the
+    magnet's grains are redeployed at the next pick).  None when the bin is empty.
+    """
+    keep = ~np.asarray(result.picked, bool)
+    if not keep.any():
+        return None
+    per = 7 + 4 * (cfg.targets.n_links - 1)
+    q = result.target_qpos.reshape(pile.n_targets, per)[keep].ravel()
+    links = result.target_link_pos[keep]
+    return Pile(int(keep.sum()), pile.target_type, pile.seed, q, float(links[..., 2].max()),
+                float(links[..., 2].mean()), HealthReport(), 0.0, 0.0, key="")

@@ -1,0 +1,275 @@
+"""Scene building with ``mujoco.MjSpec``: floor, container, grains, targets, magnet.
+
+A scene holds only what it needs: a target pile needs targets and the
+container; a packing scene grains and the container; a picking scene all of
+them.  Bodies are added in a fixed order (targets, then grains, then the
+magnet and container carriers) so that the targets' ``qpos`` is a prefix and a
+cached settled pile can be copied into any scene with the same targets.
+
+Contact filtering (``contype``/``conaffinity`` bits; a pair collides when
+``ct1 & ca2 or ct2 & ca1``):
+
+=========  ====  ======================  =====
+group      bit   collides with           note
+=========  ====  ======================  =====
+static     1     grains, targets         floor, container staves
+grains     2     everything
+targets    4     static, grains, targets, magnet
+magnet     8     grains, targets
+=========  ====  ======================  =====
+
+Segments of one grain are geoms of one body (no self-contact); adjacent strand
+links are parent and child (MuJoCo filters them).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ..geometry import GrainSpec
+from .config import WorldConfig
+
+__all__ = ["TARGET_TYPES", "Scene", "build_scene"]
+
+TARGET_TYPES = ("non-spiky", "spiky")
+
+STATIC, GRAIN, TARGET, MAGNET = 1, 2, 4, 8
+_AFFINITY = {
+    STATIC: GRAIN | TARGET,
+    GRAIN: STATIC | GRAIN | TARGET | MAGNET,
+    TARGET: STATIC | GRAIN | TARGET | MAGNET,
+    MAGNET: GRAIN | TARGET,
+}
+
+_SOLVERS = {"PGS": mujoco.mjtSolver.mjSOL_PGS, "CG": mujoco.mjtSolver.mjSOL_CG, "Newton": mujoco.mjtSolver.mjSOL_NEWTON}
+_CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+_INTEGRATORS = {
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER, "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST, "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+}
+
+
+@dataclass
+class Scene:
+    """A compiled scene and the indices the protocol needs.
+
+    Attributes:
+        model: the compiled ``mujoco.MjModel``.
+        cfg: the :class:`WorldConfig` it was built from.
+        grain_specs: one :class:`GrainSpec` per grain body.
+        target_type: ``"non-spiky"``, ``"spiky"`` or None (no targets).
+        grain_body: (N_g,) body ids of the grains.
+        grain_qadr: (N_g,) qpos address of each grain's free joint.
+        grain_dadr: (N_g,) qvel address of each grain's free joint.
+        grain_local_vertices: list of (V_i, 3) centre-line vertices in the grain body frame.
+        target_bodies: (N_t, n_links) body ids, link 0 is the strand's root.
+        n_target_qpos: length of the targets' qpos prefix.
+        n_target_qvel: length of the targets' qvel prefix.
+        magnet_mocap: mocap index of the magnet carrier (-1 if absent).
+        container_mocap: mocap index of the container carrier.
+        magnet_geom: geom id of the magnet disk (-1 if absent).
+    """
+
+    model: mujoco.MjModel
+    cfg: WorldConfig
+    grain_specs: list
+    target_type: str | None
+    grain_body: np.ndarray
+    grain_qadr: np.ndarray
+    grain_dadr: np.ndarray
+    grain_local_vertices: list
+    target_bodies: np.ndarray
+    n_target_qpos: int
+    n_target_qvel: int
+    magnet_mocap: int
+    container_mocap: int
+    magnet_geom: int
+    grain_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    target_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+
+    @property
+    def n_grains(self) -> int:
+        return len(self.grain_body)
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.target_bodies)
+
+    @property
+    def grain_masses(self) -> np.ndarray:
+        return self.model.body_mass[self.grain_body].copy()
+
+    @property
+    def ferromagnetic(self) -> np.ndarray:
+        return np.array([s.material.ferromagnetic for s in self.grain_specs], dtype=bool)
+
+
+def _set_contact(geom, group: int, cfg: WorldConfig, friction: float):
+    geom.contype = group
+    geom.conaffinity = _AFFINITY[group]
+    geom.condim = 3
+    geom.friction = [friction, 0.005, 0.0001]
+    geom.solref = list(cfg.solver.solref)
+    geom.solimp = list(cfg.solver.solimp)
+    geom.margin = cfg.solver.margin
+
+
+def _add_container(spec: mujoco.MjSpec, cfg: WorldConfig):
+    c = cfg.container
+    body = spec.worldbody.add_body(name="container", mocap=True)
+    r_in = c.diameter / 2
+    t = c.wall_thickness
+    floor = body.add_geom(name="container_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                          size=[r_in + t, t / 2, 0], pos=[0, 0, -t / 2], rgba=[0.55, 0.55, 0.6, 1])
+    _set_contact(floor, STATIC, cfg, c.friction)
+    # staves: boxes tangent to the inner circle, wide enough to close the gaps
+    half_w = (r_in + t) * np.tan(np.pi / c.n_staves) + 1e-4
+    for k in range(c.n_staves):
+        a = 2 * np.pi * k / c.n_staves
+        g = body.add_geom(name=f"stave{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                          size=[t / 2, half_w, c.height / 2],
+                          pos=[(r_in + t / 2) * np.cos(a), (r_in + t / 2) * np.sin(a), c.height / 2],
+                          quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)], rgba=[0.6, 0.6, 0.7, 0.25])
+        _set_contact(g, STATIC, cfg, c.friction)
+
+
+def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool):
+    tc = cfg.targets
+    l = tc.link_length
+    r = tc.thickness / 2
+    k_bend = (tc.spiky_bending_stiffness if spiky else tc.bending_stiffness) / l
+    parent = spec.worldbody
+    bodies = []
+    ang = np.deg2rad(tc.spike_angle_deg)
+    for j in range(tc.n_links):
+        body = parent.add_body(name=f"t{i}_{j}", pos=[0, 0, 0] if j == 0 else [l, 0, 0])
+        if j == 0:
+            body.add_freejoint(name=f"t{i}_free")
+        else:
+            jt = body.add_joint(name=f"t{i}_j{j}", type=mujoco.mjtJoint.mjJNT_BALL)
+            jt.stiffness = [k_bend, 0.0, 0.0] if np.ndim(jt.stiffness) else k_bend
+            jt.damping = [k_bend * tc.damping_time, 0.0, 0.0] if np.ndim(jt.damping) else k_bend * tc.damping_time
+            jt.armature = tc.armature
+        g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, l, 0, 0], size=[r, 0, 0],
+                          density=tc.density, rgba=[0.2, 0.65, 0.25, 1] if spiky else [0.85, 0.75, 0.45, 1])
+        _set_contact(g, TARGET, cfg, tc.friction)
+        if spiky and j % tc.spike_every == 0:
+            # one spike each side, alternating around the stem
+            phi = np.pi / 2 * (j % 4)
+            for side in (+1, -1):
+                d = np.array([np.cos(ang), side * np.sin(ang) * np.cos(phi), side * np.sin(ang) * np.sin(phi)])
+                p0 = np.array([l / 2, 0, 0])
+                sg = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                                   fromto=np.concatenate([p0, p0 + tc.spike_length * d]).tolist(),
+                                   size=[r * 0.6, 0, 0], density=tc.density, rgba=[0.25, 0.55, 0.2, 1])
+                _set_contact(sg, TARGET, cfg, tc.friction)
+        bodies.append(body)
+        parent = body
+    return bodies
+
+
+def _add_grain(spec, cfg: WorldConfig, i: int, gs: GrainSpec):
+    v2 = gs.vertices()
+    v = np.column_stack([v2 - v2.mean(axis=0), np.zeros(len(v2))])
+    body = spec.worldbody.add_body(name=f"g{i}")
+    body.add_freejoint(name=f"g{i}_free")
+    r = gs.thickness / 2
+    for k in range(len(v) - 1):
+        if gs.cross_section == "round":
+            g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.concatenate([v[k], v[k + 1]]).tolist(),
+                              size=[r, 0, 0], density=gs.material.density, rgba=[0.35, 0.4, 0.5, 1])
+        else:
+            mid = (v[k] + v[k + 1]) / 2
+            d = v[k + 1] - v[k]
+            half = [abs(d[0]) / 2 + r if abs(d[0]) > 0 else r, abs(d[1]) / 2 + r if abs(d[1]) > 0 else r, r]
+            g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=mid.tolist(), size=half,
+                              density=gs.material.density, rgba=[0.35, 0.4, 0.5, 1])
+        _set_contact(g, GRAIN, cfg, gs.material.friction)
+    return body, v
+
+
+def _add_magnet(spec, cfg: WorldConfig):
+    m = cfg.magnet
+    body = spec.worldbody.add_body(name="magnet", mocap=True, pos=[0, 0, cfg.health.world_height * 0.8])
+    g = body.add_geom(name="magnet_disk", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[m.radius, m.thickness / 2, 0],
+                      pos=[0, 0, m.thickness / 2], rgba=[0.7, 0.2, 0.2, 0.9])
+    _set_contact(g, MAGNET, cfg, 0.5)
+
+
+def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_type: str | None = "non-spiky",
+                magnet: bool = False) -> Scene:
+    """Build and compile a scene.
+
+    Args:
+        cfg: world constants (see :mod:`tangle_gym.world.config`).
+        grain_specs: sequence of :class:`GrainSpec`, one per grain body.
+        n_targets: number of target strands.
+        target_type: ``"non-spiky"`` or ``"spiky"`` (ignored without targets).
+        magnet: add the electromagnet.
+
+    Returns:
+        :class:`Scene`.  Bodies start at the origin; the protocol places them.
+    """
+    grain_specs = list(grain_specs)
+    if n_targets < 0 or int(n_targets) != n_targets:
+        raise ValueError(f"n_targets must be a non-negative integer, got {n_targets!r}")
+    if n_targets and target_type not in TARGET_TYPES:
+        raise ValueError(f"unknown target type {target_type!r}; known: {TARGET_TYPES}")
+    for gs in grain_specs:
+        if not isinstance(gs, GrainSpec):
+            raise TypeError(f"grain_specs must hold GrainSpec objects, got {type(gs).__name__}")
+    spec = mujoco.MjSpec()
+    spec.modelname = "tangle"
+    o = spec.option
+    sc = cfg.solver
+    o.timestep = sc.timestep
+    o.solver = _SOLVERS[sc.solver]
+    o.iterations = sc.iterations
+    o.cone = _CONES[sc.cone]
+    o.integrator = _INTEGRATORS[sc.integrator]
+    o.gravity = [0, 0, -sc.gravity]
+    if sc.sleep:
+        o.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    spec.visual.global_.offwidth = 640
+    spec.visual.global_.offheight = 480
+    spec.stat.extent = 0.3
+    spec.stat.center = [0, 0, 0.05]
+
+    floor = spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.5, 0.5, 0.01],
+                                    rgba=[0.85, 0.85, 0.85, 1], pos=[0, 0, -cfg.container.wall_thickness])
+    _set_contact(floor, STATIC, cfg, 0.5)
+    spec.worldbody.add_light(pos=[0, -0.3, 0.6], dir=[0, 0.5, -1])
+    spec.worldbody.add_camera(name="side", pos=[0, -0.32, 0.22], xyaxes=[1, 0, 0, 0, 0.55, 0.83])
+    spec.worldbody.add_camera(name="top", pos=[0, 0, 0.45], xyaxes=[1, 0, 0, 0, 1, 0])
+
+    spiky = target_type == "spiky"
+    tb = [_add_target(spec, cfg, i, spiky) for i in range(int(n_targets))]
+    gb = [_add_grain(spec, cfg, i, gs) for i, gs in enumerate(grain_specs)]
+    if magnet:
+        _add_magnet(spec, cfg)
+    _add_container(spec, cfg)
+
+    model = spec.compile()
+    target_ids = np.array([[b.id for b in chain] for chain in tb], dtype=int).reshape(len(tb), cfg.targets.n_links)
+    grain_ids = np.array([b.id for b, _ in gb], dtype=int)
+    nq_t = 7 * len(tb) + 4 * (cfg.targets.n_links - 1) * len(tb)
+    nv_t = 6 * len(tb) + 3 * (cfg.targets.n_links - 1) * len(tb)
+    qadr = model.jnt_qposadr[model.body_jntadr[grain_ids]] if len(grain_ids) else np.zeros(0, int)
+    dadr = model.jnt_dofadr[model.body_jntadr[grain_ids]] if len(grain_ids) else np.zeros(0, int)
+    assert len(qadr) == 0 or qadr.min() >= nq_t
+    mag_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "magnet")
+    cont_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "container")
+    geom_body = model.geom_bodyid
+    return Scene(
+        model=model, cfg=cfg, grain_specs=grain_specs, target_type=target_type if n_targets else None,
+        grain_body=grain_ids, grain_qadr=np.asarray(qadr, int), grain_dadr=np.asarray(dadr, int),
+        grain_local_vertices=[v for _, v in gb], target_bodies=target_ids,
+        n_target_qpos=nq_t, n_target_qvel=nv_t,
+        magnet_mocap=int(model.body_mocapid[mag_body]) if mag_body >= 0 else -1,
+        container_mocap=int(model.body_mocapid[cont_body]),
+        magnet_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "magnet_disk"),
+        grain_geoms=np.flatnonzero(np.isin(geom_body, grain_ids)),
+        target_geoms=np.flatnonzero(np.isin(geom_body, target_ids.ravel())),
+    )

@@ -1,0 +1,118 @@
+"""The world's public API: one object per configuration, with its caches.
+
+    world = World("default")                  # or World(cfg)
+    pile = world.pile(seed=0, target_type="spiky", n_targets=50)   # cached
+    result = world.pick(pile, PickParams(GrainSpec(4), grain_count=50), seed=1)
+
+Settled piles are cached in memory (LRU) and, when ``cache_dir`` is given (or
+``TANGLE_GYM_CACHE`` is set), on disk as ``.npz`` files whose names are the
+cache key: a hash of the package version, every physical constant and
+(seed, target type, target count).  Compiled pick scenes are cached in memory
+by (targets, grains).
+"""
+from __future__ import annotations
+
+import os
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+
+from .config import WorldConfig, default_config
+from .health import HealthReport, PhaseHealth
+from .protocol import Pile, PickParams, PickResult, make_pile, pick, pick_scene
+from .scene import Scene, build_scene
+
+__all__ = ["World"]
+
+
+class World:
+    """Simulation front-end for the envs and experiments.
+
+    Args:
+        config: a preset name (``"fast"``, ``"default"``, ``"reference"``) or a
+            :class:`WorldConfig`.
+        cache_dir: folder for the on-disk pile cache (None: memory only, or
+            ``$TANGLE_GYM_CACHE`` when set).
+        max_piles: piles kept in memory.
+        max_scenes: compiled pick scenes kept in memory.
+    """
+
+    def __init__(self, config="default", cache_dir=None, max_piles: int = 64, max_scenes: int = 8):
+        self.cfg = default_config(config) if isinstance(config, str) else config
+        if not isinstance(self.cfg, WorldConfig):
+            raise TypeError(f"config must be a preset name or a WorldConfig, got {type(config).__name__}")
+        cache_dir = cache_dir if cache_dir is not None else os.environ.get("TANGLE_GYM_CACHE")
+        self.cache_dir = Path(cache_dir) if cache_dir else None
+        self._piles: OrderedDict = OrderedDict()
+        self._scenes: OrderedDict = OrderedDict()
+        self.max_piles, self.max_scenes = max_piles, max_scenes
+        self.pile_hits = self.pile_misses = 0
+
+    # ------------------------------------------------------------------ piles
+    def pile(self, seed: int, target_type: str, n_targets: int) -> Pile:
+        """The settled pile for (seed, target type, count), from a cache when possible."""
+        key = self.cfg.key("pile", n_targets, target_type, seed)
+        if key in self._piles:
+            self._piles.move_to_end(key)
+            self.pile_hits += 1
+            return self._piles[key]
+        pile = self._load(key)
+        if pile is None:
+            self.pile_misses += 1
+            pile = make_pile(self.cfg, n_targets, target_type, seed)
+            self._save(pile)
+        else:
+            self.pile_hits += 1
+        self._piles[key] = pile
+        while len(self._piles) > self.max_piles:
+            self._piles.popitem(last=False)
+        return pile
+
+    def _path(self, key: str) -> Path | None:
+        return self.cache_dir / f"pile-{key}.npz" if self.cache_dir else None
+
+    def _save(self, pile: Pile):
+        path = self._path(pile.key)
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, qpos=pile.qpos, meta=np.array([pile.n_targets, pile.seed, pile.top, pile.height,
+                                                     pile.sim_time, pile.wall_time]),
+                 target_type=np.array(pile.target_type), health_ok=np.array(pile.health.ok))
+        os.replace(tmp, path)
+
+    def _load(self, key: str) -> Pile | None:
+        path = self._path(key)
+        if path is None or not path.exists():
+            return None
+        try:
+            z = np.load(path)
+            n, seed, top, height, sim, wall = z["meta"]
+            health = HealthReport([PhaseHealth("cached-pile")]) if bool(z["health_ok"]) else \
+                HealthReport([PhaseHealth("cached-pile", nan=True)])
+            return Pile(int(n), str(z["target_type"]), int(seed), z["qpos"], float(top), float(height), health,
+                        float(sim), float(wall), key)
+        except Exception:  # a corrupt cache file is regenerated, never trusted
+            return None
+
+    # ------------------------------------------------------------------ picks
+    def scene(self, pile: Pile, params: PickParams) -> Scene:
+        key = (pile.n_targets, pile.target_type, params.grain, params.grain_count)
+        if key in self._scenes:
+            self._scenes.move_to_end(key)
+            return self._scenes[key]
+        sc = pick_scene(self.cfg, pile, params)
+        self._scenes[key] = sc
+        while len(self._scenes) > self.max_scenes:
+            self._scenes.popitem(last=False)
+        return sc
+
+    def pick(self, pile: Pile, params: PickParams, seed: int, observer=None) -> PickResult:
+        """One pick on ``pile`` (see :func:`tangle_gym.world.protocol.pick`)."""
+        return pick(self.cfg, pile, params, seed, scene=self.scene(pile, params), observer=observer)
+
+    def build(self, grain_specs=(), n_targets: int = 0, target_type="non-spiky", magnet=False) -> Scene:
+        """A bare scene (experiments, renderers)."""
+        return build_scene(self.cfg, grain_specs, n_targets, target_type, magnet)
