@@ -142,7 +142,7 @@ class MagnetConfig:
     approach_speed: float = 0.15     # m/s
     lift_speed: float = 0.40         # m/s
     lift_height: float = 0.115       # m above the container rim at the end of the lift (> strand length)
-    press_depth: float = 0.005       # m the face goes below the top grain: "full contact" presses the cluster
+    press_depth: float = 0.004       # m the face goes below the top grain: "full contact" presses the cluster
     start_clearance: float = 0.02    # m above the highest body when the approach starts
 
     def __post_init__(self):
@@ -177,7 +177,8 @@ class HealthConfig:
     """Thresholds of the numerical health report."""
 
     max_speed: float = 5.0           # m/s; faster bodies count as an energy blow-up
-    max_penetration: float = 0.0008  # m
+    #: m; deeper than the thinnest grain radius plus strand radius (0.75 + 0.5 mm) means centre lines cross (tunnelling)
+    max_penetration: float = 0.00125
     world_half_width: float = 0.3    # m, the world box is |x|,|y| < this, -0.01 < z < 0.6
     world_height: float = 0.6
 

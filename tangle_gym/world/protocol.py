@@ -142,6 +142,8 @@ class PickResult:
     rim_height: float = 0.0
     contact_time: float = 0.0
     target_qpos: np.ndarray = None
+    final_qpos: np.ndarray = None
+    final_mocap: np.ndarray = None
 
 
 # ----------------------------------------------------------------------------- placement
@@ -307,16 +309,18 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
     p = cfg.protocol
     sim = _run(scene, data, mon, "pour", p.pour_time, rep)
     A, f = p.shake_amplitude, p.shake_frequency
-    phase0 = rng.uniform(0, 2 * np.pi)
+    sense = rng.choice([-1.0, 1.0])
     ci = scene.container_mocap
 
     def shake(d, t):
-        w = 2 * np.pi * f * t + phase0
+        # circular horizontal shaking that starts and (whole periods) ends at rest position
+        w = 2 * np.pi * f * t
         d.mocap_pos[ci, 0] = A * np.sin(w)
-        d.mocap_pos[ci, 1] = A * np.cos(w) - A * np.cos(phase0)
+        d.mocap_pos[ci, 1] = sense * A * (1.0 - np.cos(w))
 
-    sim += _run(scene, data, mon, "shake", p.shake_time, rep, control=shake)
-    data.mocap_pos[ci] = 0.0
+    n_periods = max(int(round(p.shake_time * f)), 1) if p.shake_time > 0 else 0
+    sim += _run(scene, data, mon, "shake", n_periods / f, rep, control=shake)
+    data.mocap_pos[ci] = 0.0  # already there to within one step of motion
     sim += _run(scene, data, mon, "settle", p.settle_time, rep)
     z = data.xpos[scene.target_bodies][..., 2]
     return Pile(int(n_targets), target_type, int(seed), data.qpos[: scene.n_target_qpos].copy(), float(z.max()),
@@ -483,6 +487,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
         sim_time=float(sum(times.values())), wall_time=time.perf_counter() - t_wall, phase_times=times,
         target_link_pos=links, grain_pos=gpos, rim_height=rim, contact_time=t_to_contact,
         target_qpos=data.qpos[: scene.n_target_qpos].copy(),
+        final_qpos=data.qpos.copy(), final_mocap=data.mocap_pos.copy(),
     )
 
 

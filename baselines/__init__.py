@@ -1,0 +1,1 @@
+"""Floor 4: baselines (scripted picker, random policy, evaluation, PPO training)."""

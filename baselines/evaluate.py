@@ -1,0 +1,116 @@
+"""Evaluate policies on a registered env over fixed seeds and print / save a table.
+
+    python -m baselines.evaluate --env TanglePick-v0 --policies scripted random --episodes 10 \
+        --env-kwargs '{"n_targets_range": [50, 50]}' --out runs/eval.json
+
+A policy is ``scripted``, ``random`` or a path to a saved stable-baselines3
+PPO model (``.zip``).  Every policy sees the same seeds.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import tangle_gym  # noqa: F401  (registers the envs)
+
+from .scripted import RandomPolicy, ScriptedPicker
+
+__all__ = ["load_policy", "evaluate", "main"]
+
+
+def load_policy(name: str, env, seed: int = 0):
+    if name == "scripted":
+        return ScriptedPicker(env)
+    if name == "random":
+        return RandomPolicy(env, seed)
+    path = Path(name)
+    if path.suffix == ".zip" or path.with_suffix(".zip").exists():
+        from stable_baselines3 import PPO
+
+        return PPO.load(str(path), device="cpu")
+    raise ValueError(f"unknown policy {name!r}: use 'scripted', 'random' or a saved PPO .zip")
+
+
+def evaluate(env_id: str, policy, episodes: int, seed: int = 0, env_kwargs=None, deterministic=True) -> dict:
+    """Run ``episodes`` episodes (seeds seed, seed+1, ...) and summarise.
+
+    Returns a dict with per-episode rows and the mean/std of the return, the
+    picked targets, the picking ratio and the wall time per episode (s).
+    """
+    env = gym.make(env_id, **(env_kwargs or {}))
+    rows = []
+    try:
+        for k in range(episodes):
+            obs, _ = env.reset(seed=seed + k)
+            done, ret, picked, ratio, n = False, 0.0, 0, [], 0
+            t0 = time.perf_counter()
+            healthy = True
+            while not done:
+                action, _ = policy.predict(obs, deterministic=deterministic)
+                obs, r, term, trunc, info = env.step(action)
+                ret += r
+                picked += info["picked"]
+                ratio.append(info["picking_ratio"])
+                healthy &= info["health_ok"]
+                n += 1
+                done = term or trunc
+            rows.append({"seed": seed + k, "return": ret, "picked": picked, "picking_ratio": float(np.mean(ratio)),
+                         "steps": n, "wall_time": time.perf_counter() - t0, "health_ok": bool(healthy)})
+    finally:
+        env.close()
+    summary = {}
+    for key in ("return", "picked", "picking_ratio", "wall_time"):
+        v = np.array([r[key] for r in rows], float)
+        summary[key] = {"mean": float(v.mean()), "std": float(v.std())}
+    summary["healthy_episodes"] = int(sum(r["health_ok"] for r in rows))
+    return {"env": env_id, "episodes": episodes, "seed": seed, "rows": rows, "summary": summary}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--env", default="TanglePick-v0")
+    ap.add_argument("--policies", nargs="+", default=["scripted", "random"])
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--env-kwargs", default="{}", help="JSON dict of env constructor arguments")
+    ap.add_argument("--out", default=None, help="write results to this .json or .csv")
+    a = ap.parse_args(argv)
+    kwargs = json.loads(a.env_kwargs)
+    probe = gym.make(a.env, **kwargs)
+    results = {}
+    for name in a.policies:
+        pol = load_policy(name, probe.unwrapped, a.seed)
+        results[name] = evaluate(a.env, pol, a.episodes, a.seed, kwargs)
+    probe.close()
+    print(f"{a.env}  episodes={a.episodes}  seeds {a.seed}..{a.seed + a.episodes - 1}  kwargs={kwargs}")
+    print(f"{'policy':<24}{'return':>16}{'picked':>16}{'picking ratio':>18}{'wall s/ep':>12}{'healthy':>9}")
+    for name, r in results.items():
+        s = r["summary"]
+        print(f"{name:<24}{s['return']['mean']:>9.2f} ± {s['return']['std']:<5.2f}{s['picked']['mean']:>9.2f} ± "
+              f"{s['picked']['std']:<5.2f}{s['picking_ratio']['mean']:>11.3f} ± {s['picking_ratio']['std']:<5.3f}"
+              f"{s['wall_time']['mean']:>10.2f}{s['healthy_episodes']:>6}/{a.episodes}")
+    if a.out:
+        out = Path(a.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if out.suffix == ".csv":
+            with out.open("w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=["policy", "seed", "return", "picked", "picking_ratio", "steps",
+                                                  "wall_time", "health_ok"])
+                w.writeheader()
+                for name, r in results.items():
+                    for row in r["rows"]:
+                        w.writerow({"policy": name, **row})
+        else:
+            out.write_text(json.dumps(results, indent=2))
+        print(f"wrote {out}")
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,64 @@
+"""The ``tangle-gym`` command.
+
+    tangle-gym demo [--episodes 3] [--preset fast] [--targets 50] [--target-type mix]
+    tangle-gym evaluate ...      (see python -m baselines.evaluate --help)
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def demo(argv):
+    import gymnasium as gym
+
+    import tangle_gym  # noqa: F401
+    from baselines.scripted import ScriptedPicker
+
+    ap = argparse.ArgumentParser(prog="tangle-gym demo", description="Scripted picker episodes on TanglePick-v0")
+    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--preset", default="fast", choices=["fast", "default", "reference"])
+    ap.add_argument("--targets", type=int, default=50)
+    ap.add_argument("--target-type", default="mix", choices=["mix", "non-spiky", "spiky"])
+    ap.add_argument("--grains", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    env = gym.make("TanglePick-v0", preset=a.preset, n_targets_range=(a.targets, a.targets), target_type=a.target_type,
+                   report_wall_time=True)
+    picker = ScriptedPicker(env, grain_count=a.grains)
+    print(f"scripted picker: {picker.params}; preset={a.preset}")
+    total = 0
+    for k in range(a.episodes):
+        obs, info0 = env.reset(seed=a.seed + k)
+        action, _ = picker.predict(obs)
+        obs, reward, term, trunc, info = env.step(action)
+        total += info["picked"]
+        ids = [int(i) for i in info["picked_mask"].nonzero()[0]]
+        health = "ok" if info["health_ok"] else "; ".join(info["health"]["pick"]["problems"] + info["health"]["pile"]["problems"])
+        print(f"episode {k}: {info['target_type']:>9} pile of {info['n_targets']}: picked {info['picked']} "
+              f"(ratio {info['picking_ratio']:.2f}) targets {ids}; grains lifted {info['grains_lifted']}/"
+              f"{info['grains_used']}; sim {info['sim_time']:.2f} s, wall {info['wall_time']:.1f} s; health {health}")
+    print(f"total picked over {a.episodes} episodes: {total}")
+    env.close()
+    return 0
+
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0
+    cmd, rest = argv[0], argv[1:]
+    if cmd == "demo":
+        return demo(rest)
+    if cmd == "evaluate":
+        from baselines.evaluate import main as ev
+
+        ev(rest)
+        return 0
+    print(f"unknown command {cmd!r}\n{__doc__}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

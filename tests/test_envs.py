@@ -1,0 +1,204 @@
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import tangle_gym  # noqa: E402,F401
+from baselines.scripted import RandomPolicy, ScriptedPicker  # noqa: E402
+from tangle_gym.envs import TanglePickEnv  # noqa: E402
+
+IDS = ["TanglePick-v0", "TangleBinPick-v0", "TanglePickQuota-v0"]
+TINY = dict(n_targets_range=(5, 6), grain_count_range=(1, 10), preset="fast", pile_pool=2)
+
+
+def _gl_available():
+    try:
+        import mujoco
+
+        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+        mujoco.Renderer(m, 8, 8).close()
+        return True
+    except Exception:
+        return False
+
+
+GL = _gl_available()
+
+
+def make(env_id, **kw):
+    return gym.make(env_id, **{**TINY, **kw})
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_gymnasium_check_env(env_id):
+    env = make(env_id, render_mode="rgb_array" if GL else None)
+    check_env(env.unwrapped, skip_render_check=not GL)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_sb3_check_env(env_id):
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    env = make(env_id)
+    sb3_check(env.unwrapped, warn=True)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_determinism_same_seed_same_actions(env_id):
+    out = []
+    for _ in range(2):
+        env = make(env_id)
+        obs, info = env.reset(seed=7)
+        a = env.unwrapped.encode_action(0.1, 4, 10)
+        obs2, r, term, trunc, inf = env.step(a)
+        out.append((obs, obs2, r, inf["picked"], inf["picked_mask"], inf["grains_lifted"]))
+        env.close()
+    (o1, p1, r1, k1, m1, g1), (o2, p2, r2, k2, m2, g2) = out
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(p1, p2)
+    assert (r1, k1, g1) == (r2, k2, g2)
+    np.testing.assert_array_equal(m1, m2)
+
+
+def test_observations_do_not_share_memory_and_reset_randomises():
+    env = make("TanglePick-v0", n_targets_range=(3, 9), pile_pool=4)
+    obs = [env.reset(seed=s)[0] for s in range(6)]
+    assert len({tuple(o) for o in obs}) > 1
+    o1, _ = env.reset(seed=0)
+    o2, _ = env.reset(seed=0)
+    assert o1 is not o2 and not np.shares_memory(o1, o2)
+    env.close()
+
+
+def test_reward_equals_independently_recomputed_pick():
+    env = make("TanglePick-v0", target_type="spiky")
+    env.reset(seed=1)
+    _, r, term, trunc, info = env.step(env.unwrapped.encode_action(0.1, 4, 10))
+    res = env.unwrapped._last
+    rim = env.unwrapped.world.cfg.container.height
+    # recompute from the final state: every link origin above the rim + 5 mm
+    import mujoco
+
+    sc = env.unwrapped.world.scene(env.unwrapped._last_pile, env.unwrapped._last_params)
+    d = mujoco.MjData(sc.model)
+    d.qpos[:] = res.final_qpos
+    mujoco.mj_kinematics(sc.model, d)
+    lowest = d.xpos[sc.target_bodies][..., 2].min(axis=1)
+    assert r == float((lowest > rim + 0.005).sum()) == info["picked"]
+    assert term and not trunc
+    env.close()
+
+
+def test_bad_input_is_rejected_clearly():
+    env = make("TanglePick-v0")
+    with pytest.raises(gym.error.ResetNeeded):
+        env.unwrapped.step(np.zeros(5, np.float32))
+    env.reset(seed=0)
+    for bad, msg in ((np.full(5, np.nan), "NaN"), (np.array([0, 0, np.inf, 0, 0]), "NaN or inf"),
+                     (np.zeros(4), "shape"), (np.zeros((1, 5)), "shape"), ("fast", "numeric")):
+        with pytest.raises(ValueError, match=msg):
+            env.unwrapped.step(bad)
+    _, _, term, _, info = env.unwrapped.step(np.full(5, 3.0, np.float32))  # out of range: clipped
+    assert term and info["action_clipped"]
+    assert info["action"]["grain_count"] == 10 and info["action"]["grain_type"] == 4
+    with pytest.raises(gym.error.ResetNeeded):
+        env.unwrapped.step(np.zeros(5, np.float32))  # after termination
+    with pytest.raises(ValueError):
+        env.unwrapped.encode_action(0.5, 4, 10)  # drop height out of range
+    with pytest.raises(ValueError):
+        env.unwrapped.encode_action(0.1, 9, 10)  # unknown grain type
+    for kw in (dict(target_type="curly"), dict(grain_material="gold"), dict(n_targets_range=(0, 5)),
+               dict(grain_count_range=(1, 500)), dict(preset="turbo"), dict(max_grain_type=12),
+               dict(render_mode="human")):
+        with pytest.raises(ValueError):
+            TanglePickEnv(**kw)
+    env.close()
+
+
+def test_decode_encode_round_trip():
+    env = make("TanglePick-v0", grain_count_range=(1, 200))
+    u = env.unwrapped
+    a = u.encode_action(0.05, 3, 120, energise_delay=-0.1, dwell=0.2)
+    d = u.decode_action(a)
+    assert d["grain_type"] == 3 and d["grain_count"] == 120
+    assert d["drop_height"] == pytest.approx(0.05, abs=1e-6) and d["energise_delay"] == pytest.approx(-0.1, abs=1e-6)
+    assert d["dwell"] == pytest.approx(0.2, abs=1e-6)
+    env.close()
+
+
+def test_bin_pick_pile_persists_and_shrinks():
+    env = make("TangleBinPick-v0", target_type="spiky", max_picks=3, n_targets_range=(6, 6))
+    obs, _ = env.reset(seed=2)
+    left = 6
+    steps = 0
+    while True:
+        obs, r, term, trunc, info = env.step(env.unwrapped.encode_action(0.1, 4, 10))
+        steps += 1
+        assert info["targets_left"] == left - info["picked"]
+        left = info["targets_left"]
+        assert obs[2] == pytest.approx(left / 400)
+        if term or trunc:
+            break
+    assert (term and left == 0) or (trunc and steps == 3)
+    env.close()
+
+
+def test_quota_reward_is_minus_miss():
+    env = make("TanglePickQuota-v0", quota_range=(2, 4))
+    obs, info = env.reset(seed=3)
+    assert 2 <= info["quota"] <= 4 and obs[-1] == pytest.approx(info["quota"] / 400)
+    _, r, *_, inf = env.step(env.unwrapped.encode_action(0.1, 4, 10))
+    assert r == -abs(inf["picked"] - info["quota"]) and inf["miss"] == inf["picked"] - info["quota"]
+    env.close()
+
+
+def test_height_map_observation():
+    env = make("TanglePick-v0", height_map_size=4)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (4 + 16,) and obs[4:].max() > 0 and obs[4:].max() <= obs[3] + 1e-6
+    env.close()
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec(mode):
+    envs = gym.make_vec("TanglePick-v0", num_envs=2, vectorization_mode=mode, **TINY)
+    obs, _ = envs.reset(seed=0)
+    assert obs.shape == (2, 4)
+    obs, r, term, trunc, info = envs.step(np.stack([ScriptedPicker(envs.envs[0] if mode == "sync" else
+                                                                   gym.make("TanglePick-v0", **TINY)).predict(obs[0])[0]] * 2))
+    assert r.shape == (2,) and term.all()
+    envs.close()
+
+
+@pytest.mark.skipif(not GL, reason="no OpenGL backend (MUJOCO_GL=egl/osmesa) on this machine")
+@pytest.mark.parametrize("mode", ["rgb_array", "depth_array"])
+def test_render_modes(mode):
+    env = make("TanglePick-v0", render_mode=mode, width=64, height=48)
+    env.reset(seed=0)
+    img0 = env.render()
+    env.step(env.unwrapped.encode_action(0.1, 4, 10))
+    img1 = env.render()
+    assert img1.shape[:2] == (48, 64) and (img1.ndim == 3) == (mode == "rgb_array")
+    assert not np.array_equal(img0, img1)  # grains and magnet are now in the picture
+    env.unwrapped.record_next_pick(every=20)
+    env.reset(seed=1)
+    env.step(env.unwrapped.encode_action(0.1, 4, 10))
+    assert len(env.unwrapped.last_frames) > 2
+    env.close()
+
+
+@pytest.mark.slow
+def test_scripted_beats_random_on_same_seeds():
+    kw = dict(n_targets_range=(30, 30), target_type="spiky", preset="fast", pile_pool=2)
+    from baselines.evaluate import evaluate
+
+    probe = gym.make("TanglePick-v0", **kw)
+    s = evaluate("TanglePick-v0", ScriptedPicker(probe, grain_count=100), 4, seed=0, env_kwargs=kw)
+    r = evaluate("TanglePick-v0", RandomPolicy(probe, seed=0), 4, seed=0, env_kwargs=kw)
+    assert s["summary"]["picked"]["mean"] > r["summary"]["picked"]["mean"], (s["summary"], r["summary"])

@@ -1,0 +1,245 @@
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from tangle_gym.geometry import ACRYLIC, STEEL, GrainSpec
+from tangle_gym.world import (HealthMonitor, PickParams, World, build_scene, default_config, magnet_force,
+                              make_pile, picked_targets)
+from tangle_gym.world.scene import GRAIN, MAGNET, STATIC, TARGET
+
+CFG = default_config("fast")
+
+
+def collide(g1, g2, m):
+    return bool((m.geom_contype[g1] & m.geom_conaffinity[g2]) or (m.geom_contype[g2] & m.geom_conaffinity[g1]))
+
+
+def test_presets_and_bad_config():
+    for p in ("fast", "default", "reference"):
+        assert default_config(p).preset == p
+    with pytest.raises(ValueError):
+        default_config("turbo")
+    with pytest.raises(ValueError):
+        dataclasses.replace(CFG.solver, timestep=0.01)
+    with pytest.raises(ValueError):
+        dataclasses.replace(CFG.magnet, strength=-1)
+    with pytest.raises(ValueError):
+        dataclasses.replace(CFG.targets, n_links=1)
+    # the cache key changes with any physical constant
+    assert CFG.key("x") != CFG.replace(magnet=dataclasses.replace(CFG.magnet, strength=9.0)).key("x")
+
+
+def test_model_bodies_masses_and_filters():
+    specs = [GrainSpec(4), GrainSpec(0), GrainSpec(2, material=ACRYLIC)]
+    sc = build_scene(CFG, specs, n_targets=3, target_type="spiky", magnet=True)
+    m = sc.model
+    assert sc.n_grains == 3 and sc.target_bodies.shape == (3, CFG.targets.n_links)
+    # one geom per segment, one body per grain
+    assert [int(m.body_geomnum[b]) for b in sc.grain_body] == [5, 1, 3]
+    # masses: capsules of the spec's material (caps included), type 4 ~ 5x type 0
+    r, L = 0.00075, 0.01
+    capsule = np.pi * r**2 * L + 4 / 3 * np.pi * r**3
+    assert m.body_mass[sc.grain_body[1]] == pytest.approx(capsule * STEEL.density, rel=1e-6)
+    assert m.body_mass[sc.grain_body[0]] == pytest.approx(5 * capsule * STEEL.density, rel=1e-6)
+    assert m.body_mass[sc.grain_body[2]] == pytest.approx(3 * capsule * ACRYLIC.density, rel=1e-6)
+    assert list(sc.ferromagnetic) == [True, True, False]
+    # qpos layout: targets first
+    assert sc.grain_qadr.min() == sc.n_target_qpos
+    # contact filters
+    gg = sc.grain_geoms[0]
+    tg = sc.target_geoms[0]
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    stave = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "stave0")
+    assert m.geom_contype[gg] == GRAIN and m.geom_contype[tg] == TARGET
+    assert m.geom_contype[sc.magnet_geom] == MAGNET and m.geom_contype[floor] == STATIC
+    assert collide(gg, sc.grain_geoms[-1], m) and collide(gg, tg, m) and collide(gg, sc.magnet_geom, m)
+    assert collide(tg, stave, m) and collide(gg, floor, m)
+    assert not collide(sc.magnet_geom, stave, m) and not collide(floor, stave, m)
+    # target joints are springy, as EI / l
+    j = m.body_jntadr[sc.target_bodies[0, 1]]
+    assert m.jnt_stiffness[j] == pytest.approx(CFG.targets.spiky_bending_stiffness / CFG.targets.link_length)
+    with pytest.raises(ValueError):
+        build_scene(CFG, [], 2, target_type="curly")
+
+
+def _grain_scene(specs):
+    sc = build_scene(CFG, specs, magnet=True)
+    d = mujoco.MjData(sc.model)
+    for i, a in enumerate(sc.grain_qadr):
+        d.qpos[a:a + 3] = [0.01 * i, 0, 0.01]
+        d.qpos[a + 3] = 1
+    mujoco.mj_forward(sc.model, d)
+    return sc, d
+
+
+def test_magnet_pulls_only_ferromagnetic_grains_below_its_face():
+    sc, d = _grain_scene([GrainSpec(1), GrainSpec(1, material=ACRYLIC), GrainSpec(1)])
+    f = magnet_force(sc, d, strength=8.0, face_z=0.015, axis_xy=(0, 0))
+    w = sc.model.body_mass[sc.grain_body[0]] * 9.81
+    assert f[0] > 0 and f[2] > 0 and f[1] == 0
+    assert f[0] == pytest.approx(8 * w * np.exp(-(0.015 - d.xipos[sc.grain_body[0], 2]) / CFG.magnet.range))
+    assert magnet_force(sc, d, strength=0.0, face_z=0.015, axis_xy=(0, 0)).max() == 0
+    # grains above the face are not pulled; force decays with distance
+    assert magnet_force(sc, d, 8.0, face_z=0.0, axis_xy=(0, 0)).max() == 0
+    assert magnet_force(sc, d, 8.0, 0.05, (0, 0))[0] < f[0]
+
+
+def test_pick_rule_on_constructed_states():
+    rim = 0.06
+    links = np.zeros((3, 4, 3))
+    links[0, :, 2] = 0.10              # fully lifted
+    links[1, :, 2] = [0.10, 0.09, 0.08, 0.062]  # one link still at the rim
+    links[2, :, 2] = 0.01              # in the pile
+    assert picked_targets(links, rim).tolist() == [True, False, False]
+    assert picked_targets(links, rim, clearance=0.0).tolist() == [True, True, False]
+    with pytest.raises(ValueError):
+        picked_targets(np.zeros((3, 4)), rim)
+
+
+def test_grain_at_rest_stays():
+    sc = build_scene(CFG, [GrainSpec(4)])
+    d = mujoco.MjData(sc.model)
+    a = sc.grain_qadr[0]
+    d.qpos[a:a + 3] = [0, 0, 0.00075]
+    d.qpos[a + 3] = 1
+    mon = HealthMonitor(sc)
+    mon.begin(d, "rest")
+    mujoco.mj_step(sc.model, d, nstep=500)
+    h = mon.end(d)
+    assert np.linalg.norm(d.qpos[a:a + 3] - [0, 0, 0.00075]) < 3e-4
+    assert not h.warnings and not h.nan and np.abs(d.qvel).max() < 1e-2
+
+
+def test_strand_settles_without_exploding():
+    sc = build_scene(CFG, [], 1, "non-spiky")
+    d = mujoco.MjData(sc.model)
+    d.qpos[:3] = [-0.05, 0.09, 0.04]  # straight strand 40 mm above the floor, beside the container
+    d.qpos[3] = 1
+    for j in range(CFG.targets.n_links - 1):
+        d.qpos[7 + 4 * j] = 1
+    mon = HealthMonitor(sc)
+    mon.begin(d, "hang")
+    mujoco.mj_step(sc.model, d, nstep=800)
+    h = mon.end(d)
+    assert h.ok, h
+    z = d.xpos[sc.target_bodies[0], 2]
+    floor = -CFG.container.wall_thickness
+    r = CFG.targets.thickness / 2
+    assert np.all(np.abs(z - (floor + r)) < 0.3e-3)  # lies on the floor, not through it
+    assert np.allclose(d.xpos[sc.target_bodies[0], 1], 0.09, atol=1e-3)  # no sideways drift
+    assert np.abs(d.qvel).max() < 0.5
+
+
+def test_health_monitor_flags_bad_states():
+    sc = build_scene(CFG, [GrainSpec(1)])
+    d = mujoco.MjData(sc.model)
+    a = sc.grain_qadr[0]
+    d.qpos[a + 3] = 1
+    mon = HealthMonitor(sc)
+    d.qpos[a:a + 3] = [0, 0, 0.01]
+    d.qvel[sc.grain_dadr[0]] = 50.0
+    mon.begin(d, "blowup")
+    mujoco.mj_forward(sc.model, d)
+    h = mon.end(d)
+    assert h.speed_blowup and not h.ok
+    d.qvel[:] = 0
+    d.qpos[a:a + 3] = [1.0, 0, 0.01]
+    mujoco.mj_forward(sc.model, d)
+    mon.begin(d, "escaped")
+    assert mon.end(d).escaped == 1
+    d.qpos[a:a + 3] = [CFG.container.diameter / 2 + 0.001, 0, 0.01]  # inside the wall ring
+    mujoco.mj_forward(sc.model, d)
+    mon.begin(d, "wall")
+    assert mon.end(d).grains_in_wall == 1
+    d.qpos[a] = np.nan
+    mon.begin(d, "nan")
+    assert mon.end(d).nan
+
+
+def test_pile_generation_vectorised_and_cached(tmp_path):
+    w = World("fast", cache_dir=tmp_path)
+    p1 = w.pile(0, "non-spiky", 6)
+    assert p1.health.ok, p1.health.problems
+    assert 0 < p1.top < CFG.container.height
+    assert w.pile(0, "non-spiky", 6) is p1 and w.pile_hits == 1
+    files = list(tmp_path.glob("pile-*.npz"))
+    assert len(files) == 1
+    w2 = World("fast", cache_dir=tmp_path)  # a fresh process reads the disk cache
+    p2 = w2.pile(0, "non-spiky", 6)
+    assert w2.pile_misses == 0
+    np.testing.assert_array_equal(p2.qpos, p1.qpos)
+    # a different seed gives a different pile; the same seed, uncached, the same one
+    assert not np.allclose(w.pile(1, "non-spiky", 6).qpos, p1.qpos)
+    np.testing.assert_array_equal(make_pile(CFG, 6, "non-spiky", 0).qpos, p1.qpos)
+    with pytest.raises(ValueError):
+        w.pile(0, "curly", 6)
+    with pytest.raises(ValueError):
+        w.pile(0, "spiky", 0)
+
+
+def test_pick_params_validation():
+    g = GrainSpec(4)
+    for bad in (dict(grain_count=0), dict(grain_count=201), dict(drop_height=-0.1), dict(drop_height=np.nan),
+                dict(energise_delay=5.0), dict(dwell=-1.0), dict(magnet_strength=1e6)):
+        with pytest.raises(ValueError):
+            PickParams(g, **bad)
+    with pytest.raises(TypeError):
+        PickParams(4)
+
+
+def test_pick_is_deterministic_and_healthy():
+    w = World("fast")
+    pile = w.pile(0, "spiky", 8)
+    params = PickParams(GrainSpec(4), grain_count=15)
+    r1 = w.pick(pile, params, seed=3)
+    r2 = w.pick(pile, params, seed=3)
+    np.testing.assert_array_equal(r1.picked, r2.picked)
+    np.testing.assert_array_equal(r1.final_qpos, r2.final_qpos)
+    h = r1.health
+    for p in h.phases:
+        assert not p.nan and not p.warnings and not p.escaped and not p.below_floor, h.problems
+    assert r1.grains_lifted + r1.grains_lost == 15
+    assert r1.grains_lifted > 10  # the magnet holds most grains
+    # the picked set follows the rule from the final positions
+    np.testing.assert_array_equal(r1.picked, r1.target_link_pos[..., 2].min(1) > r1.rim_height + 0.005)
+
+
+def test_magnet_off_picks_nothing():
+    w = World("fast")
+    pile = w.pile(0, "spiky", 8)
+    r = w.pick(pile, PickParams(GrainSpec(4), grain_count=15, magnet_strength=0.0), seed=3)
+    assert r.n_picked == 0 and r.grains_lifted == 0
+
+
+@pytest.mark.slow
+def test_type4_picks_more_than_type0():
+    """The paper's central result on a small scene, summed over the same seeds."""
+    w = World("fast")
+    tot = {0: 0, 4: 0}
+    for seed in range(3):
+        pile = w.pile(seed, "spiky", 30)
+        for nc in tot:
+            tot[nc] += w.pick(pile, PickParams(GrainSpec(nc), grain_count=50), seed=seed).n_picked
+    assert tot[4] > tot[0], tot
+
+
+HARD = [
+    ("max drop height", dict(target_type="spiky", n=30), dict(grain_count=50, drop_height=0.2)),
+    ("strongest magnet", dict(target_type="non-spiky", n=30), dict(grain_count=50, magnet_strength=200.0)),
+    ("single strand", dict(target_type="non-spiky", n=1), dict(grain_count=1, drop_height=0.2)),
+    ("max counts", dict(target_type="spiky", n=200), dict(grain_count=200, drop_height=0.2)),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, pile_kw, pick_kw", HARD, ids=[h[0] for h in HARD])
+def test_hard_cases_stay_sane(name, pile_kw, pick_kw):
+    w = World("fast")
+    pile = w.pile(0, pile_kw["target_type"], pile_kw["n"])
+    r = w.pick(pile, PickParams(GrainSpec(4), **pick_kw), seed=0)
+    for p in pile.health.phases + r.health.phases:
+        assert not p.nan and not p.warnings, (name, p)
+        assert p.escaped == 0 and p.below_floor == 0 and p.grains_in_wall == 0, (name, p)
+        assert not p.speed_blowup, (name, p)
