@@ -227,7 +227,7 @@ def test_type4_picks_more_than_type0():
 
 HARD = [
     ("max drop height", dict(target_type="spiky", n=30), dict(grain_count=50, drop_height=0.2)),
-    ("strongest magnet", dict(target_type="non-spiky", n=30), dict(grain_count=50, magnet_strength=200.0)),
+    ("strongest magnet", dict(target_type="non-spiky", n=30), dict(grain_count=50, magnet_strength=50.0)),
     ("single strand", dict(target_type="non-spiky", n=1), dict(grain_count=1, drop_height=0.2)),
     ("max counts", dict(target_type="spiky", n=200), dict(grain_count=200, drop_height=0.2)),
 ]

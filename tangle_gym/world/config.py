@@ -120,6 +120,11 @@ class TargetConfig:
         return self.length / self.n_links
 
 
+#: Strongest magnet allowed, in grain weights.  Measured (fast preset, 30 targets,
+#: 50 type-4 grains): 50 stays healthy; 200 flings grains out of the world.
+MAX_MAGNET_STRENGTH = 50.0
+
+
 @dataclass(frozen=True)
 class MagnetConfig:
     """The electromagnet: a disk on a kinematic (mocap) carrier.
@@ -147,8 +152,8 @@ class MagnetConfig:
 
     def __post_init__(self):
         _check_positive(self, "radius", "thickness", "range", "approach_speed", "lift_speed", "lift_height")
-        if not (np.isfinite(self.strength) and 0 <= self.strength <= 200):
-            raise ValueError(f"magnet strength must be in [0, 200] grain weights, got {self.strength!r}")
+        if not (np.isfinite(self.strength) and 0 <= self.strength <= MAX_MAGNET_STRENGTH):
+            raise ValueError(f"magnet strength must be in [0, {MAX_MAGNET_STRENGTH}] grain weights, got {self.strength!r}")
 
 
 @dataclass(frozen=True)

@@ -102,12 +102,12 @@ class HealthMonitor:
         p = self._phase
         p.steps += steps
         if self.free_dof.size:
-            v = np.abs(data.qvel[self.free_dof])
-            vmax = float(v.max())
+            v = data.qvel[self.free_dof].reshape(-1, 3)  # linear velocity of every free body
+            vmax = float(np.sqrt((v * v).sum(axis=1).max()))
             if not np.isfinite(vmax):
                 p.nan = True
             else:
-                p.max_speed = max(p.max_speed, vmax * np.sqrt(3))
+                p.max_speed = max(p.max_speed, vmax)
         if data.ncon:
             d = data.contact.dist[: data.ncon]
             pen = float(-d.min())

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..geometry import GrainSpec
-from .config import WorldConfig
+from .config import MAX_MAGNET_STRENGTH, WorldConfig
 from .health import HealthMonitor, HealthReport
 from .scene import TARGET_TYPES, Scene, build_scene
 
@@ -104,8 +104,9 @@ class PickParams:
             v = getattr(self, name)
             if not (np.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"{name} must be in [{lo}, {hi}], got {v!r}")
-        if self.magnet_strength is not None and not (np.isfinite(self.magnet_strength) and 0 <= self.magnet_strength <= 200):
-            raise ValueError(f"magnet_strength must be in [0, 200], got {self.magnet_strength!r}")
+        if self.magnet_strength is not None and not (
+                np.isfinite(self.magnet_strength) and 0 <= self.magnet_strength <= MAX_MAGNET_STRENGTH):
+            raise ValueError(f"magnet_strength must be in [0, {MAX_MAGNET_STRENGTH}], got {self.magnet_strength!r}")
 
 
 @dataclass

@@ -1,0 +1,22 @@
+import json
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+
+def test_train_smoke_save_load_and_evaluate(tmp_path):
+    from baselines.evaluate import main as evaluate_main
+    from baselines.train_ppo import Args, train
+
+    kw = {"preset": "fast", "n_targets_range": [4, 4], "grain_count_range": [1, 8], "pile_pool": 1}
+    args = Args(env_kwargs=kw, total_timesteps=8, n_envs=1, n_steps=4, batch_size=4, eval_every=4,
+                eval_episodes=1, out=str(tmp_path), vec="dummy")
+    model, summary = train(args)
+    assert (tmp_path / "model.zip").exists() and summary["timesteps"] >= 8
+    hist = json.loads((tmp_path / "eval.json").read_text())
+    assert {h["policy"] for h in hist} == {"scripted", "ppo"}
+    res = evaluate_main(["--env", "TanglePick-v0", "--policies", str(tmp_path / "model.zip"), "scripted",
+                         "--episodes", "1", "--env-kwargs", json.dumps(kw), "--out", str(tmp_path / "e.csv")])
+    assert set(res) == {str(tmp_path / "model.zip"), "scripted"}
+    assert (tmp_path / "e.csv").read_text().count("\n") == 3
