@@ -330,12 +330,12 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
 
 # ----------------------------------------------------------------------------- pick
 def picked_targets(link_pos: np.ndarray, rim_height: float, clearance: float = _PICK_CLEARANCE) -> np.ndarray:
-    """The pick rule: a target is picked when *every* one of its link centres is
+    """The pick rule: a target is picked when *every* one of its link origins (joint ends) is
     more than ``clearance`` above the container rim at the end of the hold
     (lifted clear of the pile and of the container).
 
     Args:
-        link_pos: (N_t, n_links, 3) link positions (m).
+        link_pos: (N_t, n_links, 3) link origins (m), e.g. ``data.xpos`` of the target bodies.
         rim_height: container rim height (m).
 
     Returns:
