@@ -279,11 +279,6 @@ def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float
     return k * dt
 
 
-def _new_data(scene: Scene) -> mujoco.MjData:
-    d = mujoco.MjData(scene.model)
-    return d
-
-
 def _target_link_pos(scene: Scene, data) -> np.ndarray:
     return data.xpos[scene.target_bodies].copy() if scene.n_targets else np.zeros((0, 0, 3))
 
@@ -302,7 +297,7 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     scene = build_scene(cfg, (), int(n_targets), target_type)
-    data = _new_data(scene)
+    data = mujoco.MjData(scene.model)
     data.qpos[: scene.n_target_qpos] = place_targets(scene, rng)
     mujoco.mj_forward(scene.model, data)
     mon = HealthMonitor(scene)
@@ -385,7 +380,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     rng = np.random.default_rng(seed)
     scene = scene if scene is not None else pick_scene(cfg, pile, params)
     m = scene.model
-    data = _new_data(scene)
+    data = mujoco.MjData(scene.model)
     data.qpos[: scene.n_target_qpos] = pile.qpos
     mon = HealthMonitor(scene)
     rep = HealthReport()
@@ -435,7 +430,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     z_stop = stop_height(data)
     z_start = z_stop + mc.start_clearance
     data.mocap_pos[mi] = [0, 0, z_start]
-    state = {"on": False, "t_on": None, "contact": None}
+    state = {"on": False}
     t_to_contact = (z_start - z_stop) / mc.approach_speed
     # energise during the approach when the delay is negative
     t_energise = t_to_contact + params.energise_delay
@@ -451,7 +446,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
         z = max(z_start - mc.approach_speed * t, z_stop)
         d.mocap_pos[mi, 2] = z
         if not state["on"] and t >= t_energise:
-            state["on"], state["t_on"] = True, t
+            state["on"] = True
         apply_magnet(d, z)
 
     t_rest = max(t_to_contact, t_energise) + params.dwell
