@@ -1,53 +1,204 @@
-"""Benchmark: wall time per pick episode and per simulated second, per preset and grain type.
+"""Benchmark of the world: speed of a pick per preset, and accuracy of the presets against `reference`.
 
-Run: python benchmarks/bench_world.py [--sizes 50,50 100,100] [--presets fast default reference]
-                                      [--types 0 4] [--seeds 3] [--target-type spiky]
+Two sub-commands (both print a table and append every episode to a CSV, so an interrupted run
+resumes where it stopped; the CSV is the raw data behind docs/performance.md):
 
-For each (targets, grains), preset and grain type it picks on ``--seeds`` cached piles and reports
-the median wall time of the pick (the pile is generated once per seed and cached, its cost is
-shown separately), the wall time per simulated second, the mean picking ratio, and the
-speed-up of each preset over the `reference` preset measured in the same run.
+  python benchmarks/bench_world.py speed [--sizes 50,50 100,100] [--presets naive fast default reference]
+                                         [--types 0 4] [--seeds 3] [--target-type non-spiky]
+                                         [--out benchmarks/results/speed.csv]
+
+      Wall time per pick episode and per simulated second for each (targets, grains), preset
+      and grain type.  The cached presets pick on settled piles from the pile cache (its one-off
+      cost is listed apart); the `naive` preset is the same scene built without the speed work
+      (every contact, MuJoCo's default 100 iterations and pyramidal cone, the free fall
+      simulated) and pays for its pile every episode (no pile cache), as a naive build would.
+      Speed-ups are medians measured in the same run.
+
+  python benchmarks/bench_world.py accuracy [--presets fast default reference] [--episodes 20]
+                                            [--piles 4] [--nt 50] [--ng 50] [--grain-type 4]
+                                            [--target-type non-spiky] [--out benchmarks/results/accuracy.csv]
+
+      Mean picking ratio of each preset over the same episodes (episode e uses pile seed
+      e % piles and pick seed e), with a 95 % confidence interval (t distribution), and the
+      difference to `reference` with its 95 % interval (Welch).
 """
+from __future__ import annotations
+
 import argparse
+import csv
 import statistics
+import sys
 import time
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
 
 from tangle_gym.geometry import GrainSpec
 from tangle_gym.world import PickParams, World
+from tangle_gym.world.protocol import make_pile, pick
+
+FIELDS = ["kind", "preset", "n_targets", "n_grains", "grain_type", "target_type", "pile_seed", "pick_seed",
+          "n_picked", "picking_ratio", "grains_lifted", "pick_wall_s", "pile_wall_s", "episode_wall_s", "sim_s",
+          "healthy", "max_penetration_ratio", "problems"]
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", nargs="+", default=["50,50"])
-    ap.add_argument("--presets", nargs="+", default=["fast", "default", "reference"])
-    ap.add_argument("--types", nargs="+", type=int, default=[0, 4])
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--target-type", default="spiky")
-    a = ap.parse_args()
-    print(f"{'N_t,N_g':>8} {'preset':>9} {'type':>4} {'pile s':>7} {'pick s (med)':>12} {'wall/sim':>8} "
-          f"{'ratio':>6} {'speed-up vs ref':>15} {'healthy':>8}")
-    for size in a.sizes:
+def _load(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def _append(path: Path, row: dict):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, FIELDS)
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def _key(r: dict) -> tuple:
+    return tuple(str(r[k]) for k in ("kind", "preset", "n_targets", "n_grains", "grain_type", "target_type",
+                                     "pile_seed", "pick_seed"))
+
+
+def run_episode(kind, world: World, nt, ng, grain_type, target_type, pile_seed, pick_seed) -> dict:
+    """One episode; the naive preset generates its pile uncached, the others use the world's cache."""
+    params = PickParams(GrainSpec(grain_type), grain_count=ng)
+    if world.cfg.preset == "naive":
+        t0 = time.perf_counter()
+        pile = make_pile(world.cfg, nt, target_type, pile_seed)
+        res = pick(world.cfg, pile, params, seed=pick_seed)
+        pile_wall, episode = pile.wall_time, time.perf_counter() - t0
+    else:
+        pile = world.pile(pile_seed, target_type, nt)
+        res = world.pick(pile, params, seed=pick_seed)
+        pile_wall, episode = pile.wall_time, res.wall_time
+    return dict(kind=kind, preset=world.cfg.preset, n_targets=nt, n_grains=ng, grain_type=grain_type,
+                target_type=target_type, pile_seed=pile_seed, pick_seed=pick_seed, n_picked=res.n_picked,
+                picking_ratio=res.picking_ratio, grains_lifted=res.grains_lifted, pick_wall_s=round(res.wall_time, 3),
+                pile_wall_s=round(pile_wall, 3), episode_wall_s=round(episode, 3), sim_s=round(res.sim_time, 4),
+                healthy=int(res.health.ok and pile.health.ok),
+                max_penetration_ratio=round(max((p.max_penetration_ratio for p in res.health.phases), default=0), 3),
+                problems="; ".join(pile.health.problems + res.health.problems))
+
+
+def _episodes(args, kind, plan):
+    """Run the planned episodes (skipping those already in the CSV); return all rows of this plan."""
+    out = Path(args.out)
+    done = {_key(r): r for r in _load(out)}
+    worlds = {}
+    rows = []
+    for spec in plan:
+        row_key = tuple(str(x) for x in (kind,) + spec)
+        if row_key in done:
+            rows.append(done[row_key])
+            continue
+        preset = spec[0]
+        if preset not in worlds:
+            worlds[preset] = World(preset, cache_dir=args.cache_dir)
+        row = run_episode(kind, worlds[preset], *spec[1:])
+        _append(out, row)
+        print("  " + ", ".join(f"{k}={row[k]}" for k in ("preset", "n_targets", "n_grains", "grain_type", "pile_seed",
+                                                          "pick_seed", "n_picked", "episode_wall_s", "healthy")),
+              file=sys.stderr, flush=True)
+        rows.append({k: str(v) for k, v in row.items()})
+    return rows
+
+
+def speed(args):
+    plan = []
+    for size in args.sizes:
         nt, ng = (int(x) for x in size.split(","))
-        ref = {}
-        rows = []
-        for preset in a.presets:
-            w = World(preset)
-            t = time.perf_counter()
-            piles = [w.pile(s, a.target_type, nt) for s in range(a.seeds)]
-            pile_s = (time.perf_counter() - t) / a.seeds
-            for nc in a.types:
-                res = [w.pick(p, PickParams(GrainSpec(nc), grain_count=ng), seed=s) for s, p in enumerate(piles)]
-                wall = statistics.median(r.wall_time for r in res)
-                per_sim = statistics.median(r.wall_time / r.sim_time for r in res)
-                ratio = statistics.mean(r.picking_ratio for r in res)
-                healthy = sum(r.health.ok for r in res)
-                rows.append((preset, nc, pile_s, wall, per_sim, ratio, healthy))
-                if preset == "reference":
-                    ref[nc] = wall
-        for preset, nc, pile_s, wall, per_sim, ratio, healthy in rows:
-            sp = f"{ref[nc] / wall:.2f}x" if nc in ref else "n/a"
-            print(f"{nt:>4},{ng:<3} {preset:>9} {nc:>4} {pile_s:>7.1f} {wall:>12.2f} {per_sim:>8.1f} {ratio:>6.3f} "
-                  f"{sp:>15} {healthy:>5}/{a.seeds}")
+        for preset in args.presets:
+            for nc in args.types:
+                for s in range(args.seeds):
+                    plan.append((preset, nt, ng, nc, args.target_type, s, s))
+    rows = _episodes(args, "speed", plan)
+    print(f"\ncommand: python benchmarks/bench_world.py {' '.join(sys.argv[1:])}")
+    print(f"{'N_t,N_g':>8} {'preset':>9} {'type':>4} {'pile s':>7} {'episode s':>9} {'wall/sim':>8} "
+          f"{'ratio':>6} {'x naive':>8} {'x ref':>7} {'healthy':>7}")
+    for size in args.sizes:
+        nt, ng = size.split(",")
+        for nc in args.types:
+            sel = [r for r in rows if r["n_targets"] == nt and r["n_grains"] == ng and r["grain_type"] == str(nc)]
+            med = {p: statistics.median(float(r["episode_wall_s"]) for r in sel if r["preset"] == p)
+                   for p in args.presets if any(r["preset"] == p for r in sel)}
+            for p in args.presets:
+                rs = [r for r in sel if r["preset"] == p]
+                if not rs:
+                    continue
+                ep = med[p]
+                per_sim = statistics.median(float(r["pick_wall_s"]) / float(r["sim_s"]) for r in rs)
+                pile = statistics.median(float(r["pile_wall_s"]) for r in rs)
+                ratio = statistics.mean(float(r["picking_ratio"]) for r in rs)
+                xn = f"{med['naive'] / ep:.1f}" if "naive" in med else "n/a"
+                xr = f"{med['reference'] / ep:.1f}" if "reference" in med else "n/a"
+                ok = sum(int(r["healthy"]) for r in rs)
+                print(f"{nt:>4},{ng:<3} {p:>9} {nc:>4} {pile:>7.1f} {ep:>9.2f} {per_sim:>8.1f} {ratio:>6.3f} "
+                      f"{xn:>8} {xr:>7} {ok:>4}/{len(rs)}")
+    print("episode s: naive = pile + pick (no pile cache); others = pick on a cached pile (pile s, once per pile).")
+
+
+def _ci(x, level=0.95):
+    x = np.asarray(x, float)
+    if len(x) < 2:
+        return float("nan")
+    return float(stats.t.ppf(0.5 + level / 2, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
+
+
+def accuracy(args):
+    plan = [(p, args.nt, args.ng, args.grain_type, args.target_type, e % args.piles, e)
+            for p in args.presets for e in range(args.episodes)]
+    rows = _episodes(args, "accuracy", plan)
+    print(f"\ncommand: python benchmarks/bench_world.py {' '.join(sys.argv[1:])}")
+    print(f"N_t={args.nt}, N_g={args.ng}, grain type {args.grain_type}, {args.target_type}; episode e: pile seed "
+          f"e % {args.piles}, pick seed e")
+    by = {p: np.array([float(r["picking_ratio"]) for r in rows if r["preset"] == p]) for p in args.presets}
+    wall = {p: statistics.median(float(r["pick_wall_s"]) for r in rows if r["preset"] == p) for p in args.presets}
+    print(f"{'preset':>9} {'n':>3} {'mean ratio':>10} {'95% CI':>8} {'diff to ref':>11} {'95% CI':>8} "
+          f"{'pick s (med)':>12} {'healthy':>8}")
+    ref = by.get("reference")
+    for p, x in by.items():
+        ok = sum(int(r["healthy"]) for r in rows if r["preset"] == p)
+        if ref is not None and p != "reference" and len(ref) > 1 and len(x) > 1:
+            d = x.mean() - ref.mean()
+            se = np.sqrt(x.var(ddof=1) / len(x) + ref.var(ddof=1) / len(ref))
+            dof = se ** 4 / ((x.var(ddof=1) / len(x)) ** 2 / (len(x) - 1) + (ref.var(ddof=1) / len(ref)) ** 2 / (len(ref) - 1)) \
+                if se > 0 else 1
+            half = stats.t.ppf(0.975, dof) * se if se > 0 else 0.0
+            dd = f"{d:+.3f} {half:>8.3f}"
+        else:
+            dd = f"{'':>11} {'':>8}"
+        print(f"{p:>9} {len(x):>3} {x.mean():>10.3f} {_ci(x):>8.3f} {dd} {wall[p]:>12.2f} {ok:>5}/{len(x)}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sp = sub.add_parser("speed")
+    sp.add_argument("--sizes", nargs="+", default=["50,50"])
+    sp.add_argument("--presets", nargs="+", default=["naive", "fast", "default", "reference"])
+    sp.add_argument("--types", nargs="+", type=int, default=[0, 4])
+    sp.add_argument("--seeds", type=int, default=3)
+    sp.add_argument("--target-type", default="non-spiky")
+    sp.add_argument("--out", default="benchmarks/results/speed.csv")
+    ac = sub.add_parser("accuracy")
+    ac.add_argument("--presets", nargs="+", default=["fast", "default", "reference"])
+    ac.add_argument("--episodes", type=int, default=20)
+    ac.add_argument("--piles", type=int, default=4)
+    ac.add_argument("--nt", type=int, default=50)
+    ac.add_argument("--ng", type=int, default=50)
+    ac.add_argument("--grain-type", type=int, default=4)
+    ac.add_argument("--target-type", default="non-spiky")
+    ac.add_argument("--out", default="benchmarks/results/accuracy.csv")
+    for p in (sp, ac):
+        p.add_argument("--cache-dir", default=None, help="on-disk pile cache (default: $TANGLE_GYM_CACHE or memory)")
+    args = ap.parse_args(argv)
+    {"speed": speed, "accuracy": accuracy}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -34,16 +34,19 @@ class SolverConfig:
     """MuJoCo numerics.
 
     Facts measured on MuJoCo 4.0.1 for this millimetre-scale scene: Newton is
-    about 1 s per step at 50+50 bodies, CG went NaN within 0.1 s; PGS with a
-    pyramidal cone and ``implicitfast`` is stable and the fastest.  MuJoCo's
-    default contact softness (solref 0.02 s) lets millimetre bodies sink by
-    about 6 mm, so contacts are much stiffer here.
+    about 1 s per step at 50+50 bodies, CG went NaN within 0.1 s; PGS with
+    ``implicitfast`` is stable and the fastest.  The elliptic cone (3 rows per
+    contact instead of 4, and the exact Coulomb cone) is about 30 % cheaper
+    per step than the pyramidal one at 20 iterations (docs/performance.md).
+    A 2 ms step went NaN in the lift.  MuJoCo's default contact softness
+    (solref 0.02 s) lets millimetre bodies sink by about 6 mm, so contacts are
+    much stiffer here.
     """
 
     timestep: float = 0.001
     solver: str = "PGS"
-    iterations: int = 20
-    cone: str = "pyramidal"
+    iterations: int = 10
+    cone: str = "elliptic"
     integrator: str = "implicitfast"
     solref: tuple = (0.002, 1.0)
     solimp: tuple = (0.95, 0.99, 0.0005, 0.5, 2.0)
@@ -51,6 +54,9 @@ class SolverConfig:
     gravity: float = 9.81
     #: put bodies to sleep once still (MuJoCo >= 3.3 islands); settled piles only
     sleep: bool = False
+    #: collide only the pairs that matter (see :mod:`tangle_gym.world.scene`); False
+    #: collides every geom with every other (the naive build)
+    contact_filter: bool = True
 
     def __post_init__(self):
         _check_positive(self, "timestep", "gravity")
@@ -169,6 +175,9 @@ class ProtocolConfig:
     drop_settle_time: float = 0.25   # after the last grain lands (counted from release)
     hold_time: float = 0.2
     max_approach_time: float = 1.0
+    #: solve the grains' free fall analytically (exact: no air drag, no contacts on the way);
+    #: False simulates it step by step (the naive build)
+    analytic_free_fall: bool = True
 
     def __post_init__(self):
         for n in ("pour_time", "shake_time", "settle_time", "drop_settle_time", "hold_time", "max_approach_time"):
@@ -182,8 +191,11 @@ class HealthConfig:
     """Thresholds of the numerical health report."""
 
     max_speed: float = 5.0           # m/s; faster bodies count as an energy blow-up
-    #: m; deeper than the thinnest grain radius plus strand radius (0.75 + 0.5 mm) means centre lines cross (tunnelling)
-    max_penetration: float = 0.00125
+    #: deepest allowed contact penetration as a fraction of the two geoms' combined
+    #: half-thicknesses; at 1 their centre lines meet and one can pass through the other
+    #: (tunnelling).  Measured (default preset, 10 cm drop): grain-on-grain impacts reach
+    #: about 0.98 at 1 ms and 0.89 at 0.5 ms.
+    max_penetration_ratio: float = 1.0
     world_half_width: float = 0.3    # m, the world box is |x|,|y| < this, -0.01 < z < 0.6
     world_height: float = 0.6
 
@@ -219,7 +231,6 @@ def _reference() -> WorldConfig:
         preset="reference",
         solver=SolverConfig(timestep=0.0005, iterations=50),
         targets=TargetConfig(n_links=20),
-        magnet=MagnetConfig(lift_speed=0.2),
         protocol=ProtocolConfig(pour_time=0.8, shake_time=2.0, settle_time=0.5, drop_settle_time=0.35, hold_time=0.3),
     )
 
@@ -231,18 +242,31 @@ def _default() -> WorldConfig:
 def _fast() -> WorldConfig:
     return WorldConfig(
         preset="fast",
-        solver=SolverConfig(timestep=0.001, iterations=10),
+        solver=SolverConfig(timestep=0.001, iterations=6),
         targets=TargetConfig(n_links=8),
         protocol=ProtocolConfig(shake_time=0.6, settle_time=0.3, drop_settle_time=0.2, hold_time=0.15),
     )
 
 
-PRESETS = {"fast": _fast, "default": _default, "reference": _reference}
+def _naive() -> WorldConfig:
+    # The benchmarks' baseline: the same scene built without the speed work: every geom
+    # collides with every other, MuJoCo's default solver settings (100 iterations,
+    # pyramidal cone) except what stability needs (PGS, implicitfast, 1 ms, stiff
+    # contacts), the free fall simulated.  Not for use: it is what we measure against.
+    return WorldConfig(
+        preset="naive",
+        solver=SolverConfig(iterations=100, cone="pyramidal", contact_filter=False),
+        protocol=ProtocolConfig(analytic_free_fall=False),
+    )
+
+
+PRESETS = {"fast": _fast, "default": _default, "reference": _reference, "naive": _naive}
 
 
 def default_config(preset: str = "default") -> WorldConfig:
     """The named fidelity preset: ``fast`` (RL training), ``default``, ``reference``
-    (the converged setting errors are measured against)."""
+    (the converged setting errors are measured against), and ``naive`` (the
+    unoptimised build the benchmarks measure speed-ups against)."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; known: {sorted(PRESETS)}")
     return PRESETS[preset]()

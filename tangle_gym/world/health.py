@@ -3,7 +3,10 @@
 Watches, for each phase: MuJoCo warnings (``data.warning``), NaN/inf in the
 state, kinetic blow-up (a body faster than ``HealthConfig.max_speed``),
 bodies outside the world box or below the floor, grains inside the container
-wall, and the deepest contact penetration.  Reports are returned with every
+wall, and the deepest contact penetration, both in metres and relative to the
+two geoms' combined half-thicknesses (``penetration_ratio``: at 1 the centre
+lines or mid-planes of the two bodies meet, the point where one body can pass
+through the other, i.e. tunnel).  Reports are returned with every
 result, never discarded.
 """
 from __future__ import annotations
@@ -32,6 +35,7 @@ class PhaseHealth:
     below_floor: int = 0
     grains_in_wall: int = 0
     max_penetration: float = 0.0
+    max_penetration_ratio: float = 0.0
     penetration_exceeded: bool = False
 
     @property
@@ -90,6 +94,16 @@ class HealthMonitor:
         self.floor_z = -scene.cfg.container.wall_thickness
         self.r_in = scene.cfg.container.diameter / 2
         self.wall_h = scene.cfg.container.height
+        # half-thickness of every geom: how deep another body may go before it reaches this
+        # one's centre line (capsule radius, smallest box half-size, cylinder min(radius, half-height))
+        gt, gs = m.geom_type, m.geom_size
+        half = np.full(m.ngeom, np.inf)
+        G = mujoco.mjtGeom
+        for t, h in ((G.mjGEOM_CAPSULE, gs[:, 0]), (G.mjGEOM_SPHERE, gs[:, 0]), (G.mjGEOM_BOX, gs.min(axis=1)),
+                     (G.mjGEOM_CYLINDER, gs[:, :2].min(axis=1)), (G.mjGEOM_ELLIPSOID, gs.min(axis=1))):
+            sel = gt == t
+            half[sel] = h[sel]
+        self.half_thickness = half
         self._phase = None
         self._warn0 = None
 
@@ -109,10 +123,14 @@ class HealthMonitor:
             else:
                 p.max_speed = max(p.max_speed, vmax)
         if data.ncon:
-            d = data.contact.dist[: data.ncon]
+            c = data.contact
+            d = c.dist[: data.ncon]
             pen = float(-d.min())
             if np.isfinite(pen):
                 p.max_penetration = max(p.max_penetration, pen)
+                h = self.half_thickness
+                ratio = float((-d / (h[c.geom1[: data.ncon]] + h[c.geom2[: data.ncon]])).max())
+                p.max_penetration_ratio = max(p.max_penetration_ratio, ratio)
 
     def end(self, data) -> PhaseHealth:
         p = self._phase
@@ -123,7 +141,7 @@ class HealthMonitor:
             p.nan = True
         c = self.cfg
         p.speed_blowup = p.max_speed > c.max_speed
-        p.penetration_exceeded = p.max_penetration > c.max_penetration
+        p.penetration_exceeded = p.max_penetration_ratio > c.max_penetration_ratio
         x = data.xpos[self.dyn_bodies]
         if np.all(np.isfinite(x)):
             outside = (np.abs(x[:, 0]) > c.world_half_width) | (np.abs(x[:, 1]) > c.world_half_width) | (x[:, 2] > c.world_height)

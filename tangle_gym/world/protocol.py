@@ -201,7 +201,8 @@ def _grain_extent(scene: Scene) -> np.ndarray:
                      for v, gs in zip(scene.grain_local_vertices, scene.grain_specs)])
 
 
-def _place_grains(scene: Scene, rng: np.random.Generator, bottom: float) -> tuple[np.ndarray, np.ndarray]:
+def _place_grains(scene: Scene, rng: np.random.Generator, bottom: float,
+                  ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Random, non-overlapping grain poses in a column whose lowest point is at ``bottom``.
 
     Grains get uniformly random yaw and a tilt of up to 35 degrees from the
@@ -210,7 +211,7 @@ def _place_grains(scene: Scene, rng: np.random.Generator, bottom: float) -> tupl
     """
     cfg = scene.cfg
     n = scene.n_grains
-    ext = _grain_extent(scene)
+    ext = _grain_extent(scene) if ext is None else ext
     cell = 2 * ext.max() * 1.02
     r_avail = cfg.container.diameter / 2 - ext.max() - 0.001
     k = int(np.floor(r_avail / cell))
@@ -318,6 +319,8 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
     sim += _run(scene, data, mon, "shake", n_periods / f, rep, control=shake)
     data.mocap_pos[ci] = 0.0  # already there to within one step of motion
     sim += _run(scene, data, mon, "settle", p.settle_time, rep)
+    # after mj_step, xpos belongs to the state before the last integration: recompute it for the stored qpos
+    mujoco.mj_kinematics(scene.model, data)
     z = data.xpos[scene.target_bodies][..., 2]
     return Pile(int(n_targets), target_type, int(seed), data.qpos[: scene.n_target_qpos].copy(), float(z.max()),
                 float(z.mean()), rep, sim, time.perf_counter() - t0, cfg.key("pile", n_targets, target_type, seed))
@@ -391,10 +394,17 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
 
     # --- drop: analytic free fall, then simulated impact and settling
     gap = 0.002
-    pos, quat = _place_grains(scene, rng, pile.top + cfg.targets.thickness / 2 + gap)
-    fall = max(params.drop_height - gap, 0.0)
-    v0 = np.sqrt(2 * g * fall)
-    times["free_fall"] = v0 / g
+    ext = _grain_extent(scene)
+    p = cfg.protocol
+    if p.analytic_free_fall:
+        pos, quat = _place_grains(scene, rng, pile.top + cfg.targets.thickness / 2 + gap, ext)
+        fall = max(params.drop_height - gap, 0.0)
+        v0 = np.sqrt(2 * g * fall)
+        times["free_fall"] = float(v0 / g)
+    else:  # release at the drop height and simulate the fall
+        pos, quat = _place_grains(scene, rng, pile.top + cfg.targets.thickness / 2 + max(params.drop_height, gap), ext)
+        fall = v0 = 0.0
+        times["free_fall"] = 0.0
     for i in range(scene.n_grains):
         a = scene.grain_qadr[i]
         data.qpos[a:a + 3] = pos[i]
@@ -407,15 +417,18 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     def grains_still(d):
         return float(np.abs(d.qvel[gd]).max()) < 0.03
 
-    p = cfg.protocol
     column = pos[:, 2].max() - pos[:, 2].min()
     t_col = column / max(v0, 0.3) + np.sqrt(2 * column / g)
+    t_min = p.drop_settle_time
+    if not p.analytic_free_fall:
+        t_fall = float(np.sqrt(2 * max(params.drop_height, gap) / g))
+        t_col += t_fall
+        t_min += t_fall
     times["drop"] = _run(scene, data, mon, "drop", p.drop_settle_time + t_col + 0.5, rep, until=grains_still,
-                         min_time=p.drop_settle_time, observer=observer)
+                         min_time=t_min, observer=observer)
 
     # --- approach: descend until the face is press_depth below the top of the grains under the disk
     mi = scene.magnet_mocap
-    ext = _grain_extent(scene)
     floor_stop = cfg.targets.thickness
 
     def stop_height(d):
@@ -470,7 +483,8 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
 
     times["hold"] = _run(scene, data, mon, "hold", p.hold_time, rep, control=hold, observer=observer)
 
-    # --- count
+    # --- count (positions of the final qpos: after mj_step, xpos lags one integration)
+    mujoco.mj_kinematics(m, data)
     rim = cfg.container.height
     links = _target_link_pos(scene, data)
     picked = picked_targets(links, rim)

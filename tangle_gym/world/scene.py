@@ -107,8 +107,11 @@ class Scene:
 
 
 def _set_contact(geom, group: int, cfg: WorldConfig, friction: float):
-    geom.contype = group
-    geom.conaffinity = _AFFINITY[group]
+    if cfg.solver.contact_filter:
+        geom.contype = group
+        geom.conaffinity = _AFFINITY[group]
+    else:  # naive build: everything collides with everything
+        geom.contype = geom.conaffinity = 1
     geom.condim = 3
     geom.friction = [friction, 0.005, 0.0001]
     geom.solref = list(cfg.solver.solref)
