@@ -1,6 +1,6 @@
 """The ``tangle-gym`` command.
 
-    tangle-gym demo [--episodes 3] [--preset fast] [--targets 50] [--target-type mix]
+    tangle-gym demo [--episodes 3] [--preset fast] [--targets 50] [--target-type mix] [--video pick.gif]
     tangle-gym evaluate ...      (see python -m baselines.evaluate --help)
 """
 from __future__ import annotations
@@ -10,6 +10,10 @@ import sys
 
 
 def demo(argv):
+    import os
+
+    if "--video" in argv:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede importing mujoco
     import gymnasium as gym
 
     import tangle_gym  # noqa: F401
@@ -22,16 +26,23 @@ def demo(argv):
     ap.add_argument("--target-type", default="mix", choices=["mix", "non-spiky", "spiky"])
     ap.add_argument("--grains", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--video", default=None, help="save the first episode's pick as an animated GIF here")
     a = ap.parse_args(argv)
     env = gym.make("TanglePick-v0", preset=a.preset, n_targets_range=(a.targets, a.targets), target_type=a.target_type,
-                   report_wall_time=True)
+                   report_wall_time=True, render_mode="rgb_array" if a.video else None)
     picker = ScriptedPicker(env, grain_count=a.grains)
     print(f"scripted picker: {picker.params}; preset={a.preset}")
     total = 0
     for k in range(a.episodes):
         obs, info0 = env.reset(seed=a.seed + k)
         action, _ = picker.predict(obs)
+        if a.video and k == 0:
+            env.unwrapped.record_next_pick(every=2)
         obs, reward, term, trunc, info = env.step(action)
+        if a.video and k == 0:
+            from tangle_gym.envs import save_video
+
+            print(f"video of episode 0: {save_video(env.unwrapped.last_frames, a.video, fps=25)}")
         total += info["picked"]
         ids = [int(i) for i in info["picked_mask"].nonzero()[0]]
         health = "ok" if info["health_ok"] else "; ".join(info["health"]["pick"]["problems"] + info["health"]["pile"]["problems"])
