@@ -243,3 +243,42 @@ def test_hard_cases_stay_sane(name, pile_kw, pick_kw):
         assert not p.nan and not p.warnings, (name, p)
         assert p.escaped == 0 and p.below_floor == 0 and p.grains_in_wall == 0, (name, p)
         assert not p.speed_blowup, (name, p)
+
+
+# ----------------------------------------------------------------------------- validation measures
+def test_elastica_matches_small_deflection_limit_and_hangs_for_soft_strands():
+    from tangle_gym.world.validation import elastica_cantilever
+
+    L, q = 0.1, 7.7e-3
+    _, x, z = elastica_cantilever(L, 1.0, q)  # stiff: q L^4 / 8 EI
+    assert -z[-1] == pytest.approx(q * L**4 / 8, rel=1e-3)
+    _, x, z = elastica_cantilever(L, 2e-7, q)  # a yarn strand hangs steeply but keeps its length
+    assert x[-1] < 0.4 * L and -z[-1] > 0.85 * L
+    assert np.hypot(np.diff(x), np.diff(z)).sum() == pytest.approx(L, rel=1e-4)
+    with pytest.raises(ValueError):
+        elastica_cantilever(-1, 1, 1)
+
+
+def test_cantilever_sag_converges_to_the_elastica_with_more_links():
+    from tangle_gym.world.validation import cantilever_sag
+
+    cfg = default_config("default")
+    errs = []
+    for n in (5, 10, 20):
+        r = cantilever_sag(cfg.replace(targets=dataclasses.replace(cfg.targets, n_links=n)), "non-spiky")
+        assert r.residual_speed < 1e-3  # static
+        errs.append(r.relative_error)
+    # first order in the link length (measured 0.23, 0.10, 0.05)
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 0.08, errs
+    with pytest.raises(ValueError, match="target type"):
+        cantilever_sag(cfg, "curly")
+
+
+def test_settled_pile_does_not_gain_energy():
+    from tangle_gym.world.validation import settling_energy_gain
+
+    w = World("fast")
+    out = settling_energy_gain(w.cfg, w.pile(0, "spiky", 8), duration=0.2)
+    # soft contacts give back a little stored energy (measured: 1.5 uJ, i.e. lifting the pile by
+    # 0.17 mm); a numerical blow-up is orders of magnitude more
+    assert out["gain_lift"] < 5e-4, out

@@ -138,7 +138,7 @@ def _add_container(spec: mujoco.MjSpec, cfg: WorldConfig):
         _set_contact(g, STATIC, cfg, c.friction)
 
 
-def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool):
+def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = False):
     tc = cfg.targets
     l = tc.link_length
     r = tc.thickness / 2
@@ -149,7 +149,8 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool):
     for j in range(tc.n_links):
         body = parent.add_body(name=f"t{i}_{j}", pos=[0, 0, 0] if j == 0 else [l, 0, 0])
         if j == 0:
-            body.add_freejoint(name=f"t{i}_free")
+            if not clamped:  # a clamped strand's root is welded to the world (validation scenes)
+                body.add_freejoint(name=f"t{i}_free")
         else:
             jt = body.add_joint(name=f"t{i}_j{j}", type=mujoco.mjtJoint.mjJNT_BALL)
             jt.stiffness = [k_bend, 0.0, 0.0] if np.ndim(jt.stiffness) else k_bend
@@ -201,28 +202,8 @@ def _add_magnet(spec, cfg: WorldConfig):
     _set_contact(g, MAGNET, cfg, 0.5)
 
 
-def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_type: str | None = "non-spiky",
-                magnet: bool = False) -> Scene:
-    """Build and compile a scene.
-
-    Args:
-        cfg: world constants (see :mod:`tangle_gym.world.config`).
-        grain_specs: sequence of :class:`GrainSpec`, one per grain body.
-        n_targets: number of target strands.
-        target_type: ``"non-spiky"`` or ``"spiky"`` (ignored without targets).
-        magnet: add the electromagnet.
-
-    Returns:
-        :class:`Scene`.  Bodies start at the origin; the protocol places them.
-    """
-    grain_specs = list(grain_specs)
-    if n_targets < 0 or int(n_targets) != n_targets:
-        raise ValueError(f"n_targets must be a non-negative integer, got {n_targets!r}")
-    if n_targets and target_type not in TARGET_TYPES:
-        raise ValueError(f"unknown target type {target_type!r}; known: {TARGET_TYPES}")
-    for gs in grain_specs:
-        if not isinstance(gs, GrainSpec):
-            raise TypeError(f"grain_specs must hold GrainSpec objects, got {type(gs).__name__}")
+def new_spec(cfg: WorldConfig) -> mujoco.MjSpec:
+    """An empty ``MjSpec`` with the config's numerics, a floor, a light and the cameras."""
     spec = mujoco.MjSpec()
     spec.modelname = "tangle"
     o = spec.option
@@ -247,6 +228,32 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
     spec.worldbody.add_camera(name="side", pos=[0, -0.32, 0.22], xyaxes=[1, 0, 0, 0, 0.55, 0.83])
     spec.worldbody.add_camera(name="top", pos=[0, 0, 0.45], xyaxes=[1, 0, 0, 0, 1, 0])
 
+    return spec
+
+
+def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_type: str | None = "non-spiky",
+                magnet: bool = False) -> Scene:
+    """Build and compile a scene.
+
+    Args:
+        cfg: world constants (see :mod:`tangle_gym.world.config`).
+        grain_specs: sequence of :class:`GrainSpec`, one per grain body.
+        n_targets: number of target strands.
+        target_type: ``"non-spiky"`` or ``"spiky"`` (ignored without targets).
+        magnet: add the electromagnet.
+
+    Returns:
+        :class:`Scene`.  Bodies start at the origin; the protocol places them.
+    """
+    grain_specs = list(grain_specs)
+    if n_targets < 0 or int(n_targets) != n_targets:
+        raise ValueError(f"n_targets must be a non-negative integer, got {n_targets!r}")
+    if n_targets and target_type not in TARGET_TYPES:
+        raise ValueError(f"unknown target type {target_type!r}; known: {TARGET_TYPES}")
+    for gs in grain_specs:
+        if not isinstance(gs, GrainSpec):
+            raise TypeError(f"grain_specs must hold GrainSpec objects, got {type(gs).__name__}")
+    spec = new_spec(cfg)
     spiky = target_type == "spiky"
     tb = [_add_target(spec, cfg, i, spiky) for i in range(int(n_targets))]
     gb = [_add_grain(spec, cfg, i, gs) for i, gs in enumerate(grain_specs)]
