@@ -38,7 +38,10 @@ class SolverConfig:
     ``implicitfast`` is stable and the fastest.  The elliptic cone (3 rows per
     contact instead of 4, and the exact Coulomb cone) is about 30 % cheaper
     per step than the pyramidal one at 20 iterations (docs/performance.md).
-    A 2 ms step went NaN in the lift.  MuJoCo's default contact softness
+    A 2 ms step went NaN in the lift.  Impact penetration is set by the contact
+    time constant, not the step: a grain column landing at 2 m/s penetrates
+    about 1.45 mm (solref 2 ms) at a step of 1 ms and still at 0.125 ms
+    (measured), about 0.74 mm per m/s of impact speed.  MuJoCo's default contact softness
     (solref 0.02 s) lets millimetre bodies sink by about 6 mm, so contacts are
     much stiffer here.
     """
@@ -57,6 +60,12 @@ class SolverConfig:
     #: collide only the pairs that matter (see :mod:`tangle_gym.world.scene`); False
     #: collides every geom with every other (the naive build)
     contact_filter: bool = True
+    #: while any grain of the drop moves faster than ``impact_speed`` (m/s), the step and the
+    #: contact time constant are divided by this: impact penetration is about
+    #: speed x time constant / 2 (measured: a 2 m/s landing reached the two bodies' combined
+    #: half-thicknesses with 2 ms, i.e. they could pass through each other)
+    impact_substeps: int = 4
+    impact_speed: float = 0.3
 
     def __post_init__(self):
         _check_positive(self, "timestep", "gravity")
@@ -68,6 +77,8 @@ class SolverConfig:
             raise ValueError(f"cone must be pyramidal or elliptic, got {self.cone!r}")
         if self.integrator not in ("Euler", "implicit", "implicitfast", "RK4"):
             raise ValueError(f"unknown integrator {self.integrator!r}")
+        if not (isinstance(self.impact_substeps, int) and 1 <= self.impact_substeps <= 16):
+            raise ValueError(f"impact_substeps must be an integer in [1, 16], got {self.impact_substeps!r}")
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
             raise ValueError(f"iterations must be a positive integer, got {self.iterations!r}")
 
@@ -110,12 +121,15 @@ class TargetConfig:
     friction: float = 1.0
     #: spiky targets: one pair of spikes per `spike_every` links, each spike a capsule
     spike_length: float = 0.006
+    #: spike diameter (m); as thick as the stem: thinner spikes (0.6 mm was tried) came within
+    #: 5 % of passing through grains when the magnet pressed the cluster
+    spike_thickness: float = 0.001
     spike_every: int = 1
     spike_angle_deg: float = 50.0    # angle between spike and stem axis
 
     def __post_init__(self):
         _check_positive(self, "length", "thickness", "density", "bending_stiffness", "spiky_bending_stiffness",
-                        "damping_time", "spike_length")
+                        "damping_time", "spike_length", "spike_thickness")
         if not (isinstance(self.n_links, int) and 2 <= self.n_links <= 100):
             raise ValueError(f"n_links must be an integer in [2, 100], got {self.n_links!r}")
         if self.spike_every < 1:
@@ -192,10 +206,10 @@ class HealthConfig:
 
     max_speed: float = 5.0           # m/s; faster bodies count as an energy blow-up
     #: deepest allowed contact penetration as a fraction of the two geoms' combined
-    #: half-thicknesses; at 1 their centre lines meet and one can pass through the other
-    #: (tunnelling).  Measured (default preset, 10 cm drop): grain-on-grain impacts reach
-    #: about 0.98 at 1 ms and 0.89 at 0.5 ms.
-    max_penetration_ratio: float = 1.0
+    #: half-thicknesses.  At 1 the centre lines of two capsules meet and one passes through
+    #: the other (tunnelling); a capsule pair can never read more than 1, so the alarm rings
+    #: at 0.9, within 10 % of that point.
+    max_penetration_ratio: float = 0.9
     world_half_width: float = 0.3    # m, the world box is |x|,|y| < this, -0.01 < z < 0.6
     world_height: float = 0.6
 
@@ -255,7 +269,7 @@ def _naive() -> WorldConfig:
     # contacts), the free fall simulated.  Not for use: it is what we measure against.
     return WorldConfig(
         preset="naive",
-        solver=SolverConfig(iterations=100, cone="pyramidal", contact_filter=False),
+        solver=SolverConfig(iterations=100, cone="pyramidal", contact_filter=False, impact_substeps=1),
         protocol=ProtocolConfig(analytic_free_fall=False),
     )
 

@@ -253,31 +253,51 @@ def grain_polylines(scene: Scene, data: mujoco.MjData) -> list:
 
 # ----------------------------------------------------------------------------- stepping
 def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float, report: HealthReport,
-         control=None, until=None, min_time: float = 0.0, observer=None) -> float:
-    """Step ``duration`` seconds (or until ``until(data)`` after ``min_time``); returns simulated time."""
+         control=None, until=None, min_time: float = 0.0, observer=None, fine_while=None) -> float:
+    """Step ``duration`` simulated seconds (or until ``until(data)`` after ``min_time``); returns the
+    simulated time.  ``control(data, t)`` runs before every step; the health monitor, the observer,
+    ``until`` and ``fine_while`` every ``_SAMPLE_EVERY`` steps.  While ``fine_while(data)`` holds, the
+    step and the contacts' time constant are divided by ``SolverConfig.impact_substeps`` (stiffer
+    contacts for impacts; see that field)."""
     m = scene.model
-    dt = m.opt.timestep
-    n = int(round(duration / dt))
+    dt0 = m.opt.timestep
+    sub = scene.cfg.solver.impact_substeps if fine_while is not None else 1
+    tc0 = m.geom_solref[:, 0].copy()
+    ticks = int(round(duration / dt0)) * sub  # time in fine steps, exact integers
     monitor.begin(data, phase)
-    k = 0
-    while k < n:
-        if control is not None:
-            control(data, k * dt)
-            mujoco.mj_step(m, data)
-            k += 1
-            if k % _SAMPLE_EVERY:
-                continue
-        else:
-            step = min(_SAMPLE_EVERY, n - k)
-            mujoco.mj_step(m, data, nstep=step)
-            k += step
-        monitor.sample(data, _SAMPLE_EVERY)
-        if observer is not None:
-            observer(phase, scene, data)
-        if until is not None and k * dt >= min_time and until(data):
-            break
+    k = tick = 0
+    fine = False
+    try:
+        while tick < ticks:
+            if sub > 1 and k % _SAMPLE_EVERY == 0:
+                now = bool(fine_while(data))
+                if now != fine:
+                    fine = now
+                    m.opt.timestep = dt0 / sub if fine else dt0
+                    m.geom_solref[:, 0] = tc0 / sub if fine else tc0
+            per = 1 if fine else sub
+            if control is not None:
+                control(data, tick * dt0 / sub)
+                mujoco.mj_step(m, data)
+                k += 1
+                tick += per
+                if k % _SAMPLE_EVERY:
+                    continue
+            else:
+                step = max(min(_SAMPLE_EVERY, (ticks - tick) // per), 1)
+                mujoco.mj_step(m, data, nstep=step)
+                k += step
+                tick += step * per
+            monitor.sample(data, _SAMPLE_EVERY)
+            if observer is not None:
+                observer(phase, scene, data)
+            if until is not None and tick * dt0 / sub >= min_time and until(data):
+                break
+    finally:
+        m.opt.timestep = dt0
+        m.geom_solref[:, 0] = tc0
     report.phases.append(monitor.end(data))
-    return k * dt
+    return tick * dt0 / sub
 
 
 def _target_link_pos(scene: Scene, data) -> np.ndarray:
@@ -424,8 +444,11 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
         t_fall = float(np.sqrt(2 * max(params.drop_height, gap) / g))
         t_col += t_fall
         t_min += t_fall
+    def impacting(d):
+        return float(np.abs(d.qvel[gd]).max()) > cfg.solver.impact_speed
+
     times["drop"] = _run(scene, data, mon, "drop", p.drop_settle_time + t_col + 0.5, rep, until=grains_still,
-                         min_time=t_min, observer=observer)
+                         min_time=t_min, observer=observer, fine_while=impacting)
 
     # --- approach: descend until the face is press_depth below the top of the grains under the disk
     mi = scene.magnet_mocap

@@ -167,7 +167,8 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = Fal
                 p0 = np.array([l / 2, 0, 0])
                 sg = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                                    fromto=np.concatenate([p0, p0 + tc.spike_length * d]).tolist(),
-                                   size=[r * 0.6, 0, 0], density=tc.density, rgba=[0.25, 0.55, 0.2, 1])
+                                   size=[tc.spike_thickness / 2, 0, 0], density=tc.density,
+                                   rgba=[0.25, 0.55, 0.2, 1])
                 _set_contact(sg, TARGET, cfg, tc.friction)
         bodies.append(body)
         parent = body

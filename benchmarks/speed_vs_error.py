@@ -1,0 +1,243 @@
+"""Speed against error: vary one fidelity knob at a time from the `reference` preset.
+
+Run (full: >= 20 episodes per setting; a few hours on 2 cores):
+
+  python benchmarks/speed_vs_error.py [--episodes 20] [--piles 4] [--nt 20] [--ng 20]
+        [--target-type spiky] [--settings all] [--out benchmarks/results/speed_vs_error.csv]
+        [--plot docs/img/speed_vs_error.png]
+
+For each setting (a named change to `reference`, and the `fast` and `default` presets
+themselves) it measures:
+
+* wall time per pick episode (median; the pile is cached and its cost listed apart);
+* the mean picking ratio over the same episodes as `reference` (episode e: pile seed
+  e % piles, pick seed e) with a 95 % confidence interval, and its difference to
+  `reference` with a 95 % interval (Welch);
+* deterministic measures: the largest contact penetration (as a fraction of the two
+  geoms' half-thicknesses, 1 = centre lines meet), the energy gained by a settled pile
+  left alone (as the equivalent lift of the pile, m), and the sag error of a clamped
+  strand against the exact elastica (non-spiky and spiky, m).
+
+Every episode is appended to the CSV, so a stopped run resumes; the summary table and the
+plot (wall time against |ratio error|, Pareto front drawn, presets marked) are made from
+the CSV.  Packing fraction is reported by the packing experiment (issue 6), not here.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses as dc
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from tangle_gym.geometry import GrainSpec
+from tangle_gym.world import PickParams, World, default_config
+from tangle_gym.world.validation import cantilever_sag, settling_energy_gain
+
+
+def _settings() -> dict:
+    """name -> WorldConfig: one knob changed from reference, plus the presets."""
+    ref = default_config("reference")
+    fast, default = default_config("fast"), default_config("default")
+
+    def S(**kw):
+        return ref.replace(solver=dc.replace(ref.solver, **kw))
+
+    def T(**kw):
+        return ref.replace(targets=dc.replace(ref.targets, **kw))
+
+    return {
+        "reference": ref,
+        "timestep=1ms": S(timestep=0.001),
+        "iterations=20": S(iterations=20),
+        "iterations=10": S(iterations=10),
+        "iterations=6": S(iterations=6),
+        "cone=pyramidal": S(cone="pyramidal"),
+        "solref=4ms": S(solref=(0.004, 1.0)),
+        "links=10": T(n_links=10),
+        "links=8": T(n_links=8),
+        "links=5": T(n_links=5),
+        "spikes every 2nd link": T(spike_every=2),
+        "armature=1e-9": T(armature=1e-9),
+        "no contact filter": S(contact_filter=False),
+        "sleep on": S(sleep=True),
+        "default durations": ref.replace(protocol=default.protocol),
+        "fast durations": ref.replace(protocol=fast.protocol),
+        "preset fast": fast,
+        "preset default": default,
+    }
+
+
+FIELDS = ["setting", "pile_seed", "pick_seed", "n_picked", "picking_ratio", "pick_wall_s", "pile_wall_s", "healthy",
+          "max_penetration_ratio", "problems"]
+DET_FIELDS = ["setting", "sag_error_nonspiky_m", "sag_error_spiky_m", "energy_gain_lift_m", "energy_drift_J"]
+
+
+def _rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def _append(path: Path, fields, row: dict):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fields)
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def _welch(x, ref):
+    d = x.mean() - ref.mean()
+    vx, vr = x.var(ddof=1) / len(x), ref.var(ddof=1) / len(ref)
+    se = np.sqrt(vx + vr)
+    if se == 0:
+        return d, 0.0
+    dof = se**4 / (vx**2 / (len(x) - 1) + vr**2 / (len(ref) - 1))
+    return d, float(stats.t.ppf(0.975, dof) * se)
+
+
+def _pareto(points):
+    """Indices of the points not beaten in both time and error (lower is better)."""
+    keep = []
+    for i, (t, e) in enumerate(points):
+        if not any((t2 <= t and e2 <= e) and (t2 < t or e2 < e) for t2, e2 in points):
+            keep.append(i)
+    return keep
+
+
+def run(args):
+    settings = _settings()
+    names = list(settings) if args.settings == ["all"] else args.settings
+    unknown = set(names) - set(settings)
+    if unknown:
+        raise SystemExit(f"unknown settings {sorted(unknown)}; known: {list(settings)}")
+    if "reference" not in names:
+        names = ["reference"] + names
+    out, det_out = Path(args.out), Path(args.out).with_name(Path(args.out).stem + "_deterministic.csv")
+    done = {(r["setting"], r["pick_seed"]) for r in _rows(out)}
+    det_done = {r["setting"] for r in _rows(det_out)}
+    for name in names:
+        cfg = settings[name]
+        world = World(cfg, cache_dir=args.cache_dir)
+        if name not in det_done:
+            sag = {tt: cantilever_sag(cfg, tt).max_error for tt in ("non-spiky", "spiky")}
+            en = settling_energy_gain(cfg, world.pile(0, args.target_type, args.nt))
+            _append(det_out, DET_FIELDS, dict(setting=name, sag_error_nonspiky_m=f"{sag['non-spiky']:.5f}",
+                                              sag_error_spiky_m=f"{sag['spiky']:.5f}",
+                                              energy_gain_lift_m=f"{en['gain_lift']:.3e}",
+                                              energy_drift_J=f"{en['drift']:.3e}"))
+        for e in range(args.episodes):
+            if (name, str(e)) in done:
+                continue
+            pile = world.pile(e % args.piles, args.target_type, args.nt)
+            res = world.pick(pile, PickParams(GrainSpec(args.grain_type), grain_count=args.ng), seed=e)
+            row = dict(setting=name, pile_seed=e % args.piles, pick_seed=e, n_picked=res.n_picked,
+                       picking_ratio=res.picking_ratio, pick_wall_s=round(res.wall_time, 3),
+                       pile_wall_s=round(pile.wall_time, 3), healthy=int(res.health.ok and pile.health.ok),
+                       max_penetration_ratio=round(max(p.max_penetration_ratio for p in res.health.phases), 3),
+                       problems="; ".join(pile.health.problems + res.health.problems))
+            _append(out, FIELDS, row)
+            print(f"  {name}: episode {e} picked {res.n_picked}/{args.nt} in {res.wall_time:.1f} s", file=sys.stderr,
+                  flush=True)
+    report(args, names)
+
+
+def report(args, names):
+    out = Path(args.out)
+    rows = _rows(out)
+    det = {r["setting"]: r for r in _rows(out.with_name(out.stem + "_deterministic.csv"))}
+    by = {n: [r for r in rows if r["setting"] == n] for n in names}
+    ref = np.array([float(r["picking_ratio"]) for r in by["reference"]])
+    print(f"command: python benchmarks/speed_vs_error.py {' '.join(sys.argv[1:])}")
+    print(f"scene: N_t={args.nt} {args.target_type}, N_g={args.ng} type {args.grain_type}; episode e: pile e % "
+          f"{args.piles}, pick seed e")
+    hdr = (f"{'setting':>22} {'n':>3} {'pick s':>7} {'x ref':>6} {'ratio':>6} {'+-95%':>6} {'diff':>7} {'+-95%':>6} "
+           f"{'pen':>5} {'sag ns mm':>9} {'sag sp mm':>9} {'E lift m':>9} {'ok':>5}")
+    print(hdr)
+    t_ref = statistics.median(float(r["pick_wall_s"]) for r in by["reference"]) if by["reference"] else float("nan")
+    summary = []
+    for n in names:
+        rs = by[n]
+        if not rs:
+            continue
+        x = np.array([float(r["picking_ratio"]) for r in rs])
+        t = statistics.median(float(r["pick_wall_s"]) for r in rs)
+        ci = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)) if len(x) > 1 else float("nan")
+        d, dh = _welch(x, ref) if n != "reference" and len(x) > 1 and len(ref) > 1 else (0.0, 0.0)
+        pen = max(float(r["max_penetration_ratio"]) for r in rs)
+        ok = sum(int(r["healthy"]) for r in rs)
+        dd = det.get(n, {})
+        sag_n = float(dd.get("sag_error_nonspiky_m", "nan")) * 1000
+        sag_s = float(dd.get("sag_error_spiky_m", "nan")) * 1000
+        el = float(dd.get("energy_gain_lift_m", "nan"))
+        print(f"{n:>22} {len(x):>3} {t:>7.2f} {t_ref / t:>6.1f} {x.mean():>6.3f} {ci:>6.3f} {d:>+7.3f} {dh:>6.3f} "
+              f"{pen:>5.2f} {sag_n:>9.2f} {sag_s:>9.2f} {el:>9.1e} {ok:>2}/{len(x)}")
+        summary.append(dict(setting=n, n=len(x), pick_s=t, ratio=x.mean(), ci=ci, diff=d, diff_ci=dh, pen=pen,
+                            sag_nonspiky_m=sag_n / 1000, sag_spiky_m=sag_s / 1000, energy_lift_m=el, healthy=ok))
+    Path(args.out).with_suffix(".json").write_text(json.dumps(summary, indent=1))
+    if args.plot:
+        _plot(summary, args.plot)
+
+
+def _plot(summary, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = [(s["pick_s"], abs(s["diff"])) for s in summary]
+    front = _pareto(pts)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for i, s in enumerate(summary):
+        preset = s["setting"].startswith("preset") or s["setting"] == "reference"
+        ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=s["diff_ci"], fmt="s" if preset else "o",
+                    color="C3" if preset else ("C0" if i in front else "0.6"), ms=7 if preset else 5, capsize=2)
+        ax.annotate(s["setting"], (s["pick_s"], abs(s["diff"])), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    f = sorted((pts[i] for i in front))
+    ax.plot([p[0] for p in f], [p[1] for p in f], "C0--", lw=1, label="Pareto front")
+    ax.set_xscale("log")
+    ax.set_xlabel("wall time per pick episode (s, median)")
+    ax.set_ylabel("|mean picking ratio - reference| (95 % CI bars)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("Speed against error, one knob at a time from `reference` (squares: presets)", fontsize=9)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    print(f"plot: {path}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--piles", type=int, default=4)
+    ap.add_argument("--nt", type=int, default=20)
+    ap.add_argument("--ng", type=int, default=20)
+    ap.add_argument("--grain-type", type=int, default=4)
+    ap.add_argument("--target-type", default="spiky")
+    ap.add_argument("--settings", nargs="+", default=["all"])
+    ap.add_argument("--out", default="benchmarks/results/speed_vs_error.csv")
+    ap.add_argument("--plot", default="docs/img/speed_vs_error.png")
+    ap.add_argument("--cache-dir", default=None)
+    ap.add_argument("--report-only", action="store_true", help="only print the table and plot from the CSV")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    if args.report_only:
+        names = list(dict.fromkeys(r["setting"] for r in _rows(Path(args.out))))
+        report(args, names)
+    else:
+        run(args)
+    print(f"wall time of this run: {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
