@@ -12,7 +12,8 @@ resumes where it stopped; the CSV is the raw data behind docs/performance.md):
       cost is listed apart); the `naive` preset is the same scene built without the speed work
       (every contact, MuJoCo's default 100 iterations and pyramidal cone, the free fall
       simulated) and pays for its pile every episode (no pile cache), as a naive build would.
-      Speed-ups are medians measured in the same run.
+      Speed-ups are medians measured in the same run.  With several sizes it also fits the
+      cost growth exponent k of episode wall time ~ (N_t + N_g)^k.
 
   python benchmarks/bench_world.py accuracy [--presets fast default reference] [--episodes 20]
                                             [--piles 4] [--nt 50] [--ng 50] [--grain-type 4]
@@ -141,6 +142,21 @@ def speed(args):
                 print(f"{nt:>4},{ng:<3} {p:>9} {nc:>4} {pile:>7.1f} {ep:>9.2f} {per_sim:>8.1f} {ratio:>6.3f} "
                       f"{xn:>8} {xr:>7} {ok:>4}/{len(rs)}")
     print("episode s: naive = pile + pick (no pile cache); others = pick on a cached pile (pile s, once per pile).")
+    if len(args.sizes) >= 2:
+        print("\ncost growth: episode wall time ~ (N_t + N_g)^k, least squares in log-log over the sizes")
+        for p in args.presets:
+            for nc in args.types:
+                pts = []
+                for size in args.sizes:
+                    nt, ng = size.split(",")
+                    w = [float(r["episode_wall_s"]) for r in rows if r["preset"] == p and r["grain_type"] == str(nc)
+                         and r["n_targets"] == nt and r["n_grains"] == ng]
+                    if w:
+                        pts.append((int(nt) + int(ng), statistics.median(w)))
+                if len(pts) >= 2:
+                    x, y = np.log([q[0] for q in pts]), np.log([q[1] for q in pts])
+                    k = np.polyfit(x, y, 1)[0]
+                    print(f"  {p:>9} type {nc}: k = {k:.2f} over N_t + N_g = {[q[0] for q in pts]}")
 
 
 def _ci(x, level=0.95):

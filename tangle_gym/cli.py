@@ -2,6 +2,7 @@
 
     tangle-gym demo [--episodes 3] [--preset fast] [--targets 50] [--target-type mix] [--video pick.gif]
     tangle-gym evaluate ...      (see python -m baselines.evaluate --help)
+    tangle-gym packing ...       (the paper's packing experiment; see --help)
 """
 from __future__ import annotations
 
@@ -62,6 +63,10 @@ def main(argv=None):
     cmd, rest = argv[0], argv[1:]
     if cmd == "demo":
         return demo(rest)
+    if cmd == "packing":
+        from tangle_gym.experiments.packing import main as packing
+
+        return packing(rest)
     if cmd == "evaluate":
         from baselines.evaluate import main as ev
 

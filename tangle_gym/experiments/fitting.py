@@ -1,0 +1,46 @@
+"""Fits of the paper's functional forms, and the side-by-side table against its constants."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import curve_fit
+
+__all__ = ["fit_exponential", "fit_power", "compare_table"]
+
+
+def _xy(x, y):
+    x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
+    if x.shape != y.shape or x.size < 2:
+        raise ValueError("x and y must have the same length, at least 2")
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 2 or len(np.unique(x[ok])) < 2:
+        raise ValueError("need at least two distinct finite x values")
+    return x[ok], y[ok]
+
+
+def fit_exponential(x, y) -> tuple[float, float]:
+    """Least-squares fit of y = a exp(b x); returns (a, b).  Starts from the log-linear fit."""
+    x, y = _xy(x, y)
+    pos = y > 0
+    b0, la0 = np.polyfit(x[pos], np.log(y[pos]), 1) if pos.sum() >= 2 else (0.0, np.log(max(y.mean(), 1e-12)))
+    (a, b), _ = curve_fit(lambda t, a, b: a * np.exp(b * t), x, y, p0=(np.exp(la0), b0), maxfev=20000)
+    return float(a), float(b)
+
+
+def fit_power(x, y) -> tuple[float, float]:
+    """Least-squares fit of y = a x^b (x > 0); returns (a, b)."""
+    x, y = _xy(x, y)
+    if np.any(x <= 0):
+        raise ValueError("a power law needs x > 0")
+    pos = y > 0
+    b0, la0 = np.polyfit(np.log(x[pos]), np.log(y[pos]), 1) if pos.sum() >= 2 else (1.0, 0.0)
+    (a, b), _ = curve_fit(lambda t, a, b: a * t**b, x, y, p0=(np.exp(la0), b0), maxfev=20000)
+    return float(a), float(b)
+
+
+def compare_table(law: str, ours: dict, paper: dict) -> str:
+    """A printable table: constant, ours, paper, relative difference (ours - paper) / |paper|."""
+    lines = [f"{law}", f"{'constant':>9} {'ours':>10} {'paper':>10} {'rel. diff':>10}"]
+    for k, p in paper.items():
+        o = ours[k]
+        lines.append(f"{k:>9} {o:>10.4g} {p:>10.4g} {(o - p) / abs(p):>+10.1%}")
+    return "\n".join(lines)

@@ -1,0 +1,182 @@
+"""Packing fraction of grain types 0..4 (paper 2.1.1, Fig. 1C, D, F).
+
+    python -m tangle_gym.experiments.packing [--quick] [--replicas 3] [--seed 0] [--preset default]
+           [--sweeps types materials mass ratio] [--workers 2] [--out results/packing]
+
+Set-up (paper): 800 segments poured into a cylinder of 50 mm diameter and 100 mm height and
+vibrated for 10 s; the height G_h = 2 z_com; P.F. = V_g / (pi d_c^2 / 4 G_h).  Sweeps:
+
+* ``types``: grain types 0..4 in acrylic (P.F. = 0.31 e^(-0.43 N_c) in the paper);
+* ``materials``: types 0..4 in acrylic, wood and steel (the paper: no notable effect);
+* ``mass``: type 4 acrylic, granular mass 1 to 30 g in the same container (Fig. 1D);
+* ``ratio``: type 4 acrylic, container diameter 2 to 6 grain diameters (Fig. 1F), with the
+  mass of the ``types`` sweep's type-4 pile.
+
+``--quick`` uses 200 segments and 0.5 s of vibration (minutes on 2 cores).  Outputs in
+``--out``: ``packing.csv`` (one row per replica, resumable), ``packing.png`` and the printed
+fit of P.F. = a e^(b N_c) beside the paper's constants.  The vibration is vertical,
+amplitude ``--amplitude`` at ``--frequency`` (the paper's rig is not specified further).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
+from ..world import default_config
+from ..world.granular import pour_and_vibrate
+from .fitting import compare_table, fit_exponential
+from .runner import run_tasks
+
+PAPER = {"a": 0.31, "b": -0.43}
+TASK_FIELDS = ["sweep", "n_corners", "material", "n_grains", "container_diameter", "replica", "seed", "preset",
+               "vibrate_time"]
+RESULT_FIELDS = ["n_segments", "mass_g", "d_c_over_d_g", "pile_height", "packing_fraction", "healthy", "problems",
+                 "sim_s", "wall_s"]
+
+
+def replica(sweep, n_corners, material, n_grains, container_diameter, replica, seed, preset, vibrate_time,
+            amplitude=0.0005, frequency=30.0) -> dict:
+    """One poured and vibrated pile; returns the measured row."""
+    cfg = default_config(preset)
+    spec = GrainSpec(int(n_corners), material=material)
+    r = pour_and_vibrate(cfg, [spec] * int(n_grains), float(container_diameter), 0.1, seed=int(seed),
+                         vibrate_time=float(vibrate_time), amplitude=amplitude, frequency=frequency)
+    gh = pile_height(r.com_z, floor_z=0.0)
+    return dict(n_segments=int(n_grains) * (int(n_corners) + 1), mass_g=round(float(r.masses.sum()) * 1000, 4),
+                d_c_over_d_g=round(float(container_diameter) / spec.diameter, 3), pile_height=round(gh, 6),
+                # V_g as the paper counts it: segments x segment volume (the simulated capsules' rounded
+                # ends add volume that the real laser-cut segments do not have)
+                packing_fraction=round(packing_fraction(int(n_grains) * spec.volume, float(container_diameter), gh), 5),
+                healthy=int(r.health.ok), problems="; ".join(r.health.problems), sim_s=round(r.sim_time, 3),
+                wall_s=round(r.wall_time, 2))
+
+
+def plan(args) -> list[dict]:
+    n_seg = 200 if args.quick else 800
+    vib = 0.5 if args.quick else 10.0
+    d_c = 0.05
+    tasks = []
+
+    def add(sweep, nc, mat, n, dc):
+        for k in range(args.replicas):
+            tasks.append(dict(sweep=sweep, n_corners=nc, material=mat, n_grains=int(n), container_diameter=round(dc, 5),
+                              replica=k, seed=args.seed + k, preset=args.preset, vibrate_time=vib))
+
+    if "types" in args.sweeps:
+        for nc in range(5):
+            add("types", nc, "acrylic", n_seg // (nc + 1), d_c)
+    if "materials" in args.sweeps:
+        for mat in MATERIALS:
+            for nc in range(5):
+                add("materials", nc, mat, n_seg // (nc + 1), d_c)
+    spec4 = GrainSpec(4, material="acrylic")
+    if "mass" in args.sweeps:
+        for grams in ((1, 5, 10) if args.quick else (1, 5, 10, 20, 30)):
+            add("mass", 4, "acrylic", max(1, round(grams / 1000 / spec4.mass)), d_c)
+    if "ratio" in args.sweeps:
+        for ratio in ((2, 4, 6) if args.quick else (2, 3, 4, 5, 6)):
+            add("ratio", 4, "acrylic", n_seg // 5, ratio * spec4.diameter)
+    return tasks
+
+
+def report(rows: list[dict], out: Path) -> dict:
+    ty = [r for r in rows if r["sweep"] in ("types", "materials") and r["material"] == "acrylic"]
+    nc = np.array([float(r["n_corners"]) for r in ty])
+    pf = np.array([float(r["packing_fraction"]) for r in ty])
+    fit = {}
+    print("\nP.F. per grain type (acrylic unless stated): mean +- std over replicas")
+    for sweep in ("types", "materials"):
+        for mat in sorted({r["material"] for r in rows if r["sweep"] == sweep}):
+            line = []
+            for c in range(5):
+                v = [float(r["packing_fraction"]) for r in rows
+                     if r["sweep"] == sweep and r["material"] == mat and int(r["n_corners"]) == c]
+                if v:
+                    line.append(f"N_c={c}: {np.mean(v):.3f}+-{np.std(v):.3f}")
+            if line:
+                print(f"  {sweep:>9} {mat:>8}: " + "  ".join(line))
+    if len(np.unique(nc)) >= 2:
+        a, b = fit_exponential(nc, pf)
+        fit = {"a": a, "b": b}
+        print()
+        print(compare_table("P.F. = a exp(b N_c)", fit, PAPER))
+    for sweep, xkey, label in (("mass", "mass_g", "granular mass (g)"), ("ratio", "d_c_over_d_g", "d_c / d_g")):
+        sel = [r for r in rows if r["sweep"] == sweep]
+        if sel:
+            xs = sorted({float(r[xkey]) for r in sel})
+            print(f"\n{sweep} sweep (type 4): " + "  ".join(
+                f"{label} {x:g}: {np.mean([float(r['packing_fraction']) for r in sel if float(r[xkey]) == x]):.3f}"
+                for x in xs))
+    _plot(rows, fit, out / "packing.png")
+    return fit
+
+
+def _plot(rows, fit, path):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib missing (pip install 'tangle-gym[plot]'): no plot", file=sys.stderr)
+        return
+    panels = [s for s in ("types", "mass", "ratio") if any(r["sweep"] == s for r in rows)] or ["types"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+    for ax, sweep in zip(axes[0], panels):
+        if sweep == "types":
+            for i, mat in enumerate(sorted({r["material"] for r in rows if r["sweep"] in ("types", "materials")})):
+                sel = [r for r in rows if r["sweep"] in ("types", "materials") and r["material"] == mat]
+                cs = sorted({int(r["n_corners"]) for r in sel})
+                m = [np.mean([float(r["packing_fraction"]) for r in sel if int(r["n_corners"]) == c]) for c in cs]
+                s = [np.std([float(r["packing_fraction"]) for r in sel if int(r["n_corners"]) == c]) for c in cs]
+                ax.errorbar(np.array(cs) + 0.06 * i, m, yerr=s, fmt="o", capsize=3, label=f"ours, {mat}")
+            x = np.linspace(0, 4, 50)
+            ax.plot(x, PAPER["a"] * np.exp(PAPER["b"] * x), "k--", label="paper 0.31 e^(-0.43 N_c)")
+            if fit:
+                ax.plot(x, fit["a"] * np.exp(fit["b"] * x), "C3-", lw=1, label=f"fit {fit['a']:.2f} e^({fit['b']:.2f} N_c)")
+            ax.set_xlabel("number of corners N_c")
+        else:
+            key = "mass_g" if sweep == "mass" else "d_c_over_d_g"
+            sel = [r for r in rows if r["sweep"] == sweep]
+            xs = sorted({float(r[key]) for r in sel})
+            m = [np.mean([float(r["packing_fraction"]) for r in sel if float(r[key]) == x]) for x in xs]
+            s = [np.std([float(r["packing_fraction"]) for r in sel if float(r[key]) == x]) for x in xs]
+            ax.errorbar(xs, m, yerr=s, fmt="o-", capsize=3, label="ours, type 4 acrylic")
+            ax.set_xlabel("granular mass (g)" if sweep == "mass" else "container / grain diameter")
+        ax.set_ylabel("packing fraction")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    print(f"plot: {path}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="tangle-gym packing", description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="200 segments, 0.5 s vibration")
+    ap.add_argument("--replicas", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--preset", default="default", choices=["fast", "default", "reference"])
+    ap.add_argument("--sweeps", nargs="+", default=["types", "materials", "mass", "ratio"],
+                    choices=["types", "materials", "mass", "ratio"])
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--out", default="results/packing")
+    a = ap.parse_args(argv)
+    if a.replicas < 1:
+        ap.error("--replicas must be >= 1")
+    out = Path(a.out)
+    rows = run_tasks(replica, plan(a), out / "packing.csv", TASK_FIELDS + RESULT_FIELDS, workers=a.workers,
+                     label="packing")
+    print(f"command: python -m tangle_gym.experiments.packing {' '.join(sys.argv[1:] if argv is None else argv)}")
+    print(f"raw results: {out / 'packing.csv'} ({len(rows)} replicas, "
+          f"{sum(int(r['healthy']) for r in rows)} healthy)")
+    report(rows, out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

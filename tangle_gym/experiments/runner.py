@@ -1,0 +1,68 @@
+"""Resumable execution of experiment replicas over local worker processes.
+
+Every finished replica is appended to the CSV at once, so a stopped run resumes where it
+stopped; a replica is identified by its task key (the task dict's items).  Workers are a
+``concurrent.futures.ProcessPoolExecutor``; ``workers=1`` runs in this process.
+"""
+from __future__ import annotations
+
+import csv
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+__all__ = ["run_tasks", "read_rows"]
+
+
+def read_rows(path) -> list[dict]:
+    path = Path(path)
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def _key(task: dict) -> tuple:
+    return tuple(sorted((k, str(v)) for k, v in task.items()))
+
+
+def _progress(done: int, total: int, label: str):
+    print(f"\r{label}: {done}/{total} replicas", end="" if done < total else "\n", file=sys.stderr, flush=True)
+
+
+def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 1, label: str = "run") -> list[dict]:
+    """Run ``fn(**task) -> dict`` for every task not yet in ``out_csv``; return all rows of ``tasks``.
+
+    ``fields`` are the CSV columns (task keys first, then the result keys).
+    """
+    out = Path(out_csv)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = {}
+    for r in read_rows(out):
+        done[_key({k: r[k] for k in tasks[0]}) if tasks else ()] = r
+    todo = [t for t in tasks if _key(t) not in done]
+    new_file = not out.exists()
+    with out.open("a", newline="") as f:
+        w = csv.DictWriter(f, fields, extrasaction="ignore")
+        if new_file:
+            w.writeheader()
+
+        def write(task, res):
+            row = {**task, **res}
+            w.writerow(row)
+            f.flush()
+            done[_key(task)] = {k: str(v) for k, v in row.items()}
+
+        n0 = len(tasks) - len(todo)
+        _progress(n0, len(tasks), label)
+        if workers <= 1:
+            for i, t in enumerate(todo):
+                write(t, fn(**t))
+                _progress(n0 + i + 1, len(tasks), label)
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                futs = {ex.submit(fn, **t): t for t in todo}
+                for i, fu in enumerate(as_completed(futs)):
+                    write(futs[fu], fu.result())
+                    _progress(n0 + i + 1, len(tasks), label)
+    return [done[_key(t)] for t in tasks]

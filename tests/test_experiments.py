@@ -1,0 +1,43 @@
+import csv
+
+import numpy as np
+import pytest
+
+from tangle_gym.experiments.fitting import compare_table, fit_exponential, fit_power
+
+
+def test_fits_recover_known_constants_from_noisy_synthetic_data():
+    rng = np.random.default_rng(0)
+    x = np.repeat(np.arange(5.0), 20)
+    y = 0.31 * np.exp(-0.43 * x) * (1 + 0.02 * rng.standard_normal(x.size))
+    a, b = fit_exponential(x, y)
+    assert a == pytest.approx(0.31, rel=0.02) and b == pytest.approx(-0.43, rel=0.03)
+    xp = np.repeat(np.arange(1.0, 5.0), 20)
+    yp = 3.5 * xp**0.57 * (1 + 0.02 * rng.standard_normal(xp.size))
+    a, b = fit_power(xp, yp)
+    assert a == pytest.approx(3.5, rel=0.02) and b == pytest.approx(0.57, rel=0.03)
+    t = compare_table("y = a x^b", {"a": a, "b": b}, {"a": 3.5, "b": 0.57})
+    assert "rel. diff" in t and "3.5" in t
+    with pytest.raises(ValueError):
+        fit_exponential([1, 1], [2, 3])  # one distinct x
+    with pytest.raises(ValueError):
+        fit_power([0, 1, 2], [1, 2, 3])
+
+
+def test_packing_quick_mode_outputs(tmp_path):
+    from tangle_gym.experiments import packing
+
+    out = tmp_path / "packing"
+    assert packing.main(["--quick", "--replicas", "1", "--preset", "fast", "--sweeps", "types", "--out", str(out)]) == 0
+    with open(out / "packing.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 5 and set(packing.TASK_FIELDS + packing.RESULT_FIELDS) <= set(rows[0])
+    pf = {int(r["n_corners"]): float(r["packing_fraction"]) for r in rows}
+    assert all(0.02 < v < 0.7 for v in pf.values()), pf
+    assert pf[0] > pf[4]  # the paper's trend: complex grains pack loosely
+    assert all(int(r["n_segments"]) <= 200 for r in rows)
+    assert (out / "packing.png").stat().st_size > 1000
+    # resumes: a second run computes nothing new and keeps the rows
+    assert packing.main(["--quick", "--replicas", "1", "--preset", "fast", "--sweeps", "types", "--out", str(out)]) == 0
+    with open(out / "packing.csv") as f:
+        assert len(list(csv.DictReader(f))) == 5
