@@ -3,6 +3,7 @@
     tangle-gym demo [--episodes 3] [--preset fast] [--targets 50] [--target-type mix] [--video pick.gif]
     tangle-gym evaluate ...      (see python -m baselines.evaluate --help)
     tangle-gym packing ...       (the paper's packing experiment; see --help)
+    tangle-gym entanglement ...  (entangled corners and grains per grain type; see --help)
 """
 from __future__ import annotations
 
@@ -63,6 +64,10 @@ def main(argv=None):
     cmd, rest = argv[0], argv[1:]
     if cmd == "demo":
         return demo(rest)
+    if cmd == "entanglement":
+        from tangle_gym.experiments.entanglement import main as entanglement
+
+        return entanglement(rest)
     if cmd == "packing":
         from tangle_gym.experiments.packing import main as packing
 

@@ -41,3 +41,23 @@ def test_packing_quick_mode_outputs(tmp_path):
     assert packing.main(["--quick", "--replicas", "1", "--preset", "fast", "--sweeps", "types", "--out", str(out)]) == 0
     with open(out / "packing.csv") as f:
         assert len(list(csv.DictReader(f))) == 5
+
+
+def test_entanglement_quick_mode_outputs(tmp_path):
+    from tangle_gym.experiments import entanglement
+
+    out = tmp_path / "ent"
+    assert entanglement.main(["--quick", "--replicas", "1", "--preset", "fast", "--types", "1", "4",
+                              "--out", str(out)]) == 0
+    with open(out / "entanglement.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 and set(entanglement.TASK_FIELDS + entanglement.RESULT_FIELDS) <= set(rows[0])
+    for r in rows:
+        assert 0 <= float(r["E_c"]) < 10 and 0 <= float(r["E_g"]) < 20 and int(r["n_samples"]) >= 4
+        # 5 g of acrylic grains in a container 5 grain diameters wide
+        spec_mass = float(r["mass_g"]) / int(r["n_grains"])
+        assert 0.05 < spec_mass < 0.3
+    with open(out / "entanglement_time.csv") as f:
+        series = list(csv.DictReader(f))
+    assert {s["n_corners"] for s in series} == {"1", "4"} and all(float(s["t"]) >= 0 for s in series)
+    assert (out / "entanglement.png").stat().st_size > 1000
