@@ -56,7 +56,7 @@ def test_entanglement_quick_mode_outputs(tmp_path):
         assert 0 <= float(r["E_c"]) < 10 and 0 <= float(r["E_g"]) < 20 and int(r["n_samples"]) >= 4
         # 5 g of acrylic grains in a container 5 grain diameters wide
         spec_mass = float(r["mass_g"]) / int(r["n_grains"])
-        assert 0.05 < spec_mass < 0.3
+        assert 0.02 < spec_mass < 0.3  # grams per grain: 0.042 (type 1) to 0.10 (type 4)
     with open(out / "entanglement_time.csv") as f:
         series = list(csv.DictReader(f))
     assert {s["n_corners"] for s in series} == {"1", "4"} and all(float(s["t"]) >= 0 for s in series)

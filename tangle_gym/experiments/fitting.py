@@ -1,8 +1,10 @@
 """Fits of the paper's functional forms, and the side-by-side table against its constants."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
-from scipy.optimize import curve_fit
+from scipy.optimize import OptimizeWarning, curve_fit
 
 __all__ = ["fit_exponential", "fit_power", "compare_table"]
 
@@ -22,7 +24,9 @@ def fit_exponential(x, y) -> tuple[float, float]:
     x, y = _xy(x, y)
     pos = y > 0
     b0, la0 = np.polyfit(x[pos], np.log(y[pos]), 1) if pos.sum() >= 2 else (0.0, np.log(max(y.mean(), 1e-12)))
-    (a, b), _ = curve_fit(lambda t, a, b: a * np.exp(b * t), x, y, p0=(np.exp(la0), b0), maxfev=20000)
+    with warnings.catch_warnings():  # the covariance is not used; two points fit exactly
+        warnings.simplefilter("ignore", OptimizeWarning)
+        (a, b), _ = curve_fit(lambda t, a, b: a * np.exp(b * t), x, y, p0=(np.exp(la0), b0), maxfev=20000)
     return float(a), float(b)
 
 
@@ -33,7 +37,9 @@ def fit_power(x, y) -> tuple[float, float]:
         raise ValueError("a power law needs x > 0")
     pos = y > 0
     b0, la0 = np.polyfit(np.log(x[pos]), np.log(y[pos]), 1) if pos.sum() >= 2 else (1.0, 0.0)
-    (a, b), _ = curve_fit(lambda t, a, b: a * t**b, x, y, p0=(np.exp(la0), b0), maxfev=20000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OptimizeWarning)
+        (a, b), _ = curve_fit(lambda t, a, b: a * t**b, x, y, p0=(np.exp(la0), b0), maxfev=20000)
     return float(a), float(b)
 
 
