@@ -4,6 +4,7 @@
     tangle-gym evaluate ...      (see python -m baselines.evaluate --help)
     tangle-gym packing ...       (the paper's packing experiment; see --help)
     tangle-gym entanglement ...  (entangled corners and grains per grain type; see --help)
+    tangle-gym escape ...        (hourglass escape rate per grain type; see --help)
 """
 from __future__ import annotations
 
@@ -64,6 +65,10 @@ def main(argv=None):
     cmd, rest = argv[0], argv[1:]
     if cmd == "demo":
         return demo(rest)
+    if cmd == "escape":
+        from tangle_gym.experiments.escape import main as escape
+
+        return escape(rest)
     if cmd == "entanglement":
         from tangle_gym.experiments.entanglement import main as entanglement
 

@@ -61,3 +61,27 @@ def test_entanglement_quick_mode_outputs(tmp_path):
         series = list(csv.DictReader(f))
     assert {s["n_corners"] for s in series} == {"1", "4"} and all(float(s["t"]) >= 0 for s in series)
     assert (out / "entanglement.png").stat().st_size > 1000
+
+
+def test_escape_r2_and_quick_mode_outputs(tmp_path):
+    from tangle_gym.experiments import escape
+
+    t = np.linspace(0, 10, 101)
+    assert escape.linear_r2(t, 3 * t + 1) == pytest.approx(1.0)
+    assert escape.linear_r2(t, np.minimum(t, 1.0)) < 0.5  # a burst that stops is not a constant rate
+    assert escape.linear_r2(t, np.zeros_like(t)) == 0.0
+    out = tmp_path / "esc"
+    assert escape.main(["--quick", "--replicas", "1", "--preset", "fast", "--types", "0", "4", "--ratios", "2", "3",
+                        "--out", str(out)]) == 0
+    with open(out / "escape.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 and set(escape.TASK_FIELDS + escape.RESULT_FIELDS) <= set(rows[0])
+    for r in rows:
+        assert 0 <= int(r["n_escaped"]) <= int(r["n_grains"]) and 0 < float(r["packing_fraction"]) < 0.8
+        assert float(r["flux"]) == pytest.approx(4 * float(r["escape_rate"]) / (np.pi * float(r["d_h_mm"]) ** 2),
+                                                 rel=1e-3, abs=1e-6)
+    with open(out / "escape_time.csv") as f:
+        series = list(csv.DictReader(f))
+    n = [int(s["n_escaped"]) for s in series if s["n_corners"] == "0" and s["d_h_over_d_g"] == "3.0"]
+    assert n == sorted(n) and n[0] == 0  # escaped grains only accumulate (they cannot climb back)
+    assert (out / "escape.png").stat().st_size > 1000

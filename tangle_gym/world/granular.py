@@ -19,7 +19,7 @@ from .health import HealthMonitor, HealthReport
 from .protocol import _place_grains, _run, grain_polylines
 from .scene import build_scene
 
-__all__ = ["GranularResult", "pour_and_vibrate"]
+__all__ = ["GranularResult", "pour_and_vibrate", "EscapeResult", "hourglass_escape"]
 
 
 @dataclass
@@ -123,3 +123,100 @@ def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, c
     return GranularResult(com_z=data.xipos[scene.grain_body, 2].copy(), masses=masses, volume=volume,
                           polylines=grain_polylines(scene, data), health=rep, sim_time=sim,
                           wall_time=time.perf_counter() - t0, samples=samples)
+
+
+@dataclass
+class EscapeResult:
+    """Outcome of :func:`hourglass_escape`.
+
+    Attributes:
+        t: (S,) sample times from the opening of the funnel (s).
+        n_escaped: (S,) grains whose centre of mass is below the funnel's lower plate.
+        n_grains: grains poured.
+        packing_fraction: of the poured pile in the upper chamber before opening
+            (G_h = 2 z_com above its floor; V_g = grains x segments x segment volume).
+        health: per-phase :class:`HealthReport`.
+        sim_time, wall_time: seconds.
+    """
+
+    t: np.ndarray
+    n_escaped: np.ndarray
+    n_grains: int
+    packing_fraction: float
+    health: HealthReport
+    sim_time: float
+    wall_time: float
+
+
+def hourglass_escape(cfg: WorldConfig, grain_specs, d_c: float, d_h: float, seed: int, vibrate_time: float = 10.0,
+                     amplitude: float = 0.0005, frequency: float = 30.0, sample_every: float = 0.1,
+                     chamber_height: float | None = None) -> EscapeResult:
+    """Pour grains into the closed upper chamber of an hourglass (both chambers ``d_c`` wide,
+    funnel ``d_h``), open the funnel, vibrate vertically and count the escaped grains over time."""
+    from ..geometry import packing_fraction, pile_height
+    from .scene import hourglass
+
+    grain_specs = list(grain_specs)
+    if not grain_specs:
+        raise ValueError("hourglass_escape needs at least one grain")
+    if not (np.isfinite(d_c) and np.isfinite(d_h) and 0 < d_h < d_c):
+        raise ValueError(f"need 0 < d_h < d_c (m), got d_h={d_h!r}, d_c={d_c!r}")
+    if not (np.isfinite(vibrate_time) and vibrate_time > 0 and sample_every > 0):
+        raise ValueError("vibrate_time and sample_every must be positive (s)")
+    t0 = time.perf_counter()
+    d_g = max(gs.diameter for gs in grain_specs)
+    h = chamber_height if chamber_height is not None else max(0.1, 8 * d_g)
+    box = hourglass(d_c, d_h, h, h, 0.5 * d_g)
+    cfg = cfg.replace(container=dataclasses.replace(cfg.container, diameter=float(d_c), height=float(2 * h)),
+                      health=dataclasses.replace(cfg.health, world_height=max(cfg.health.world_height, 3.0)))
+    scene = build_scene(cfg, grain_specs, 0, None, container=box)
+    m = scene.model
+    data = mujoco.MjData(m)
+    rng = np.random.default_rng(seed)
+    z_floor = box.floor_of_upper(cfg)
+    pos, quat = _place_grains(scene, rng, z_floor + 0.002)
+    v_fall = float(np.sqrt(2 * cfg.solver.gravity * max(float(pos[:, 2].max() - z_floor), 0.0)))
+    if v_fall + 1.0 > cfg.health.max_speed:
+        cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
+        scene.cfg = cfg
+    for i in range(scene.n_grains):
+        a = scene.grain_qadr[i]
+        data.qpos[a:a + 3] = pos[i]
+        data.qpos[a + 3:a + 7] = quat[i]
+    mujoco.mj_forward(m, data)
+    mon = HealthMonitor(scene)
+    rep = HealthReport()
+    gd = scene.grain_dadr[:, None] + np.arange(3)
+
+    def still(d):
+        return float(np.abs(d.qvel[gd]).max()) < 0.05
+
+    def impacting(d):
+        return float(np.abs(d.qvel[gd]).max()) > cfg.solver.impact_speed
+
+    t_fall = np.sqrt(2 * max(float(pos[:, 2].max() - z_floor), 0.01) / cfg.solver.gravity)
+    sim = _run(scene, data, mon, "pour", t_fall + 1.5, rep, until=still, min_time=t_fall + 0.2, fine_while=impacting)
+    mujoco.mj_kinematics(m, data)
+    com = data.xipos[scene.grain_body, 2]
+    upper = com > z_floor
+    vol = float(sum(gs.volume for gs in grain_specs))
+    pf = packing_fraction(vol, d_c, pile_height(com[upper], floor_z=z_floor)) if upper.any() else float("nan")
+    data.mocap_pos[scene.lid_mocap, 0] += 1.0  # open the funnel
+    ci = scene.container_mocap
+    ts, counts = [0.0], [int((com < box.z_escape).sum())]
+    state = {"next": sample_every}
+
+    def vibrate(d, t):
+        d.mocap_pos[ci, 2] = amplitude * np.sin(2 * np.pi * frequency * t)
+        if t >= state["next"] - 1e-12:
+            ts.append(t)
+            counts.append(int((d.xipos[scene.grain_body, 2] < box.z_escape).sum()))
+            state["next"] += sample_every
+
+    n_periods = max(int(round(vibrate_time * frequency)), 1)
+    sim += _run(scene, data, mon, "vibrate", n_periods / frequency, rep, control=vibrate)
+    mujoco.mj_kinematics(m, data)
+    ts.append(n_periods / frequency)
+    counts.append(int((data.xipos[scene.grain_body, 2] < box.z_escape).sum()))
+    return EscapeResult(np.array(ts), np.array(counts), scene.n_grains, float(pf), rep, sim,
+                        time.perf_counter() - t0)

@@ -31,7 +31,7 @@ import numpy as np
 from ..geometry import GrainSpec
 from .config import WorldConfig
 
-__all__ = ["TARGET_TYPES", "Scene", "build_scene"]
+__all__ = ["TARGET_TYPES", "Scene", "build_scene", "hourglass"]
 
 TARGET_TYPES = ("non-spiky", "spiky")
 
@@ -70,6 +70,7 @@ class Scene:
         magnet_mocap: mocap index of the magnet carrier (-1 if absent).
         container_mocap: mocap index of the container carrier.
         magnet_geom: geom id of the magnet disk (-1 if absent).
+        lid_mocap: mocap index of an hourglass's lid (-1 if absent).
     """
 
     model: mujoco.MjModel
@@ -88,6 +89,7 @@ class Scene:
     magnet_geom: int
     grain_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     target_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    lid_mocap: int = -1
 
     @property
     def n_grains(self) -> int:
@@ -119,6 +121,32 @@ def _set_contact(geom, group: int, cfg: WorldConfig, friction: float):
     geom.margin = cfg.solver.margin
 
 
+def _add_staves(body, cfg: WorldConfig, r_in: float, z0: float, height: float, n: int, name: str, friction: float):
+    """A cylindrical wall of ``n`` boxes tangent to the inner radius ``r_in``, from z0 to z0 + height."""
+    t = cfg.container.wall_thickness
+    half_w = (r_in + t) * np.tan(np.pi / n) + 1e-4  # wide enough to close the gaps
+    for k in range(n):
+        a = 2 * np.pi * k / n
+        g = body.add_geom(name=f"{name}{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[t / 2, half_w, height / 2],
+                          pos=[(r_in + t / 2) * np.cos(a), (r_in + t / 2) * np.sin(a), z0 + height / 2],
+                          quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)], rgba=[0.6, 0.6, 0.7, 0.25])
+        _set_contact(g, STATIC, cfg, friction)
+
+
+def _add_plate_with_hole(body, cfg: WorldConfig, r_hole: float, r_out: float, z: float, n: int, name: str,
+                         friction: float):
+    """A horizontal plate (top face at z) from radius r_hole (an n-gon of that inradius) to r_out."""
+    t = cfg.container.wall_thickness
+    half_w = r_out * np.tan(np.pi / n) + 1e-4
+    for k in range(n):
+        a = 2 * np.pi * k / n
+        rc = (r_hole + r_out) / 2
+        g = body.add_geom(name=f"{name}{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[(r_out - r_hole) / 2, half_w, t / 2],
+                          pos=[rc * np.cos(a), rc * np.sin(a), z - t / 2], quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)],
+                          rgba=[0.6, 0.6, 0.7, 0.35])
+        _set_contact(g, STATIC, cfg, friction)
+
+
 def _add_container(spec: mujoco.MjSpec, cfg: WorldConfig):
     c = cfg.container
     body = spec.worldbody.add_body(name="container", mocap=True)
@@ -127,15 +155,42 @@ def _add_container(spec: mujoco.MjSpec, cfg: WorldConfig):
     floor = body.add_geom(name="container_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                           size=[r_in + t, t / 2, 0], pos=[0, 0, -t / 2], rgba=[0.55, 0.55, 0.6, 1])
     _set_contact(floor, STATIC, cfg, c.friction)
-    # staves: boxes tangent to the inner circle, wide enough to close the gaps
-    half_w = (r_in + t) * np.tan(np.pi / c.n_staves) + 1e-4
-    for k in range(c.n_staves):
-        a = 2 * np.pi * k / c.n_staves
-        g = body.add_geom(name=f"stave{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                          size=[t / 2, half_w, c.height / 2],
-                          pos=[(r_in + t / 2) * np.cos(a), (r_in + t / 2) * np.sin(a), c.height / 2],
-                          quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)], rgba=[0.6, 0.6, 0.7, 0.25])
+    _add_staves(body, cfg, r_in, 0.0, c.height, c.n_staves, "stave", c.friction)
+
+
+def hourglass(d_c: float, d_h: float, h_upper: float, h_lower: float, funnel_length: float):
+    """A container builder for :func:`build_scene`: an hourglass (paper 2.1.3).
+
+    A lower chamber (floor at z = 0, diameter ``d_c``, height ``h_lower``) under a plate with a
+    hole of diameter ``d_h``, a funnel tube of that diameter and length ``funnel_length``, a
+    second plate and the upper chamber (diameter ``d_c``, height ``h_upper``).  A mocap ``lid``
+    closes the funnel's top; move it away to open.  All in metres.
+    """
+    if not (0 < d_h < d_c and h_upper > 0 and h_lower > 0 and funnel_length >= 0):
+        raise ValueError("hourglass needs 0 < d_h < d_c and positive heights")
+
+    def add(spec, cfg):
+        c = cfg.container
+        t = c.wall_thickness
+        body = spec.worldbody.add_body(name="container", mocap=True)
+        floor = body.add_geom(name="container_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                              size=[d_c / 2 + t, t / 2, 0], pos=[0, 0, -t / 2], rgba=[0.55, 0.55, 0.6, 1])
+        _set_contact(floor, STATIC, cfg, c.friction)
+        _add_staves(body, cfg, d_c / 2, 0.0, h_lower, c.n_staves, "lower", c.friction)
+        _add_plate_with_hole(body, cfg, d_h / 2, d_c / 2 + t, h_lower, c.n_staves, "plate_low", c.friction)
+        if funnel_length > 0:
+            _add_staves(body, cfg, d_h / 2, h_lower, funnel_length, 16, "funnel", c.friction)
+        z_top = h_lower + funnel_length
+        _add_plate_with_hole(body, cfg, d_h / 2, d_c / 2 + t, z_top + t, c.n_staves, "plate_up", c.friction)
+        _add_staves(body, cfg, d_c / 2, z_top, h_upper, c.n_staves, "upper", c.friction)
+        lid = spec.worldbody.add_body(name="lid", mocap=True, pos=[0, 0, z_top + t / 2])
+        g = lid.add_geom(name="lid_disk", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[d_h / 2 + t, t / 2, 0],
+                         rgba=[0.7, 0.5, 0.2, 0.8])
         _set_contact(g, STATIC, cfg, c.friction)
+
+    add.floor_of_upper = lambda cfg: h_lower + funnel_length + cfg.container.wall_thickness
+    add.z_escape = h_lower
+    return add
 
 
 def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = False):
@@ -233,7 +288,7 @@ def new_spec(cfg: WorldConfig) -> mujoco.MjSpec:
 
 
 def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_type: str | None = "non-spiky",
-                magnet: bool = False) -> Scene:
+                magnet: bool = False, container=None) -> Scene:
     """Build and compile a scene.
 
     Args:
@@ -242,6 +297,8 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
         n_targets: number of target strands.
         target_type: ``"non-spiky"`` or ``"spiky"`` (ignored without targets).
         magnet: add the electromagnet.
+        container: a container builder ``container(spec, cfg)`` (e.g. :func:`hourglass`);
+            None: the config's cylinder.
 
     Returns:
         :class:`Scene`.  Bodies start at the origin; the protocol places them.
@@ -260,7 +317,7 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
     gb = [_add_grain(spec, cfg, i, gs) for i, gs in enumerate(grain_specs)]
     if magnet:
         _add_magnet(spec, cfg)
-    _add_container(spec, cfg)
+    (container or _add_container)(spec, cfg)
 
     model = spec.compile()
     target_ids = np.array([[b.id for b in chain] for chain in tb], dtype=int).reshape(len(tb), cfg.targets.n_links)
@@ -272,6 +329,7 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
     assert len(qadr) == 0 or qadr.min() >= nq_t
     mag_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "magnet")
     cont_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "container")
+    lid_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "lid")
     geom_body = model.geom_bodyid
     return Scene(
         model=model, cfg=cfg, grain_specs=grain_specs, target_type=target_type if n_targets else None,
@@ -283,4 +341,5 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
         magnet_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "magnet_disk"),
         grain_geoms=np.flatnonzero(np.isin(geom_body, grain_ids)),
         target_geoms=np.flatnonzero(np.isin(geom_body, target_ids.ravel())),
+        lid_mocap=int(model.body_mocapid[lid_body]) if lid_body >= 0 else -1,
     )
