@@ -5,6 +5,7 @@
     tangle-gym packing ...       (the paper's packing experiment; see --help)
     tangle-gym entanglement ...  (entangled corners and grains per grain type; see --help)
     tangle-gym escape ...        (hourglass escape rate per grain type; see --help)
+    tangle-gym picking-grid ...  (the simulated picking grid, Fig. 3B; local or Ray; see --help)
 """
 from __future__ import annotations
 
@@ -65,6 +66,10 @@ def main(argv=None):
     cmd, rest = argv[0], argv[1:]
     if cmd == "demo":
         return demo(rest)
+    if cmd == "picking-grid":
+        from tangle_gym.experiments.picking_grid import main as grid
+
+        return grid(rest)
     if cmd == "escape":
         from tangle_gym.experiments.escape import main as escape
 

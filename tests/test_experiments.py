@@ -85,3 +85,42 @@ def test_escape_r2_and_quick_mode_outputs(tmp_path):
     n = [int(s["n_escaped"]) for s in series if s["n_corners"] == "0" and s["d_h_over_d_g"] == "3.0"]
     assert n == sorted(n) and n[0] == 0  # escaped grains only accumulate (they cannot climb back)
     assert (out / "escape.png").stat().st_size > 1000
+
+
+GRID = ["--quick", "--replicas", "1", "--preset", "fast", "--target-types", "spiky", "--types", "0", "4",
+        "--n-targets", "6", "--n-grains", "5", "10"]
+
+
+def test_picking_grid_quick_local_resumes(tmp_path):
+    from tangle_gym.experiments import picking_grid
+
+    out = tmp_path / "grid"
+    assert picking_grid.main(GRID + ["--out", str(out)]) == 0
+    with open(out / "picking_grid.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 and set(picking_grid.TASK_FIELDS + picking_grid.RESULT_FIELDS) <= set(rows[0])
+    for r in rows:
+        assert 0 <= int(r["picked"]) <= int(r["n_targets"])
+        assert float(r["picking_ratio"]) == pytest.approx(int(r["picked"]) / int(r["n_targets"]))
+    t = picking_grid.trends(rows)
+    assert set(t) >= {"N_c", "N_g", "N_t"}
+    # a second run with one more replica only runs the missing episodes and keeps the first ones
+    assert picking_grid.main(GRID[:2] + ["2"] + GRID[3:] + ["--out", str(out)]) == 0
+    with open(out / "picking_grid.csv") as f:
+        rows2 = list(csv.DictReader(f))
+    assert len(rows2) == 8 and rows2[:4] == rows
+    assert (out / "picking_grid.png").stat().st_size > 1000
+
+
+def test_picking_grid_on_a_local_ray_instance_matches_local(tmp_path):
+    pytest.importorskip("ray", reason="the ray backend needs the 'distributed' extra")
+    from tangle_gym.experiments import picking_grid
+
+    args = GRID[:-1] + ["--out"]  # N_g = 5 only: 2 episodes
+    assert picking_grid.main(args + [str(tmp_path / "local")]) == 0
+    assert picking_grid.main(args + [str(tmp_path / "ray"), "--backend", "ray", "--workers", "2"]) == 0
+    rows = {}
+    for k in ("local", "ray"):
+        with open(tmp_path / k / "picking_grid.csv") as f:
+            rows[k] = sorted((r["grain_type"], r["n_grains"], r["picked"]) for r in csv.DictReader(f))
+    assert rows["local"] == rows["ray"] and len(rows["ray"]) == 2  # same seeds, same picks

@@ -1,8 +1,14 @@
-"""Resumable execution of experiment replicas over local worker processes.
+"""Resumable execution of experiment replicas over local worker processes or a Ray cluster.
 
 Every finished replica is appended to the CSV at once, so a stopped run resumes where it
-stopped; a replica is identified by its task key (the task dict's items).  Workers are a
-``concurrent.futures.ProcessPoolExecutor``; ``workers=1`` runs in this process.
+stopped; a replica is identified by its task key (the task dict's items).  Backends:
+
+* ``local``: a ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` processes
+  (``workers=1`` runs in this process);
+* ``ray``: Ray tasks (the optional ``distributed`` extra).  ``ray.init`` connects to
+  ``$RAY_ADDRESS`` when set (a cluster: ``ray start --head`` on one node, ``ray start
+  --address=...`` on the others), else starts a local Ray instance with ``workers`` CPUs.
+  Set ``TANGLE_GYM_CACHE`` to a shared folder so that workers share settled piles.
 """
 from __future__ import annotations
 
@@ -30,11 +36,16 @@ def _progress(done: int, total: int, label: str):
     print(f"\r{label}: {done}/{total} replicas", end="" if done < total else "\n", file=sys.stderr, flush=True)
 
 
-def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 1, label: str = "run") -> list[dict]:
+def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 1, label: str = "run",
+              backend: str = "local") -> list[dict]:
     """Run ``fn(**task) -> dict`` for every task not yet in ``out_csv``; return all rows of ``tasks``.
 
     ``fields`` are the CSV columns (task keys first, then the result keys).
     """
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    if int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
     out = Path(out_csv)
     out.parent.mkdir(parents=True, exist_ok=True)
     done = {}
@@ -55,7 +66,9 @@ def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 
 
         n0 = len(tasks) - len(todo)
         _progress(n0, len(tasks), label)
-        if workers <= 1:
+        if backend == "ray" and todo:
+            _run_ray(fn, todo, workers, write, lambda i: _progress(n0 + i, len(tasks), label))
+        elif workers <= 1:
             for i, t in enumerate(todo):
                 write(t, fn(**t))
                 _progress(n0 + i + 1, len(tasks), label)
@@ -66,3 +79,34 @@ def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 
                     write(futs[fu], fu.result())
                     _progress(n0 + i + 1, len(tasks), label)
     return [done[_key(t)] for t in tasks]
+
+
+def _run_ray(fn, todo, workers, write, progress):
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError("the ray backend needs Ray: pip install 'tangle-gym[distributed]'") from e
+    import os
+
+    started = False
+    if not ray.is_initialized():
+        address = os.environ.get("RAY_ADDRESS")
+        ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False,
+                 log_to_driver=False)
+        started = True
+    try:
+        def call(**task):  # ray.remote takes functions, not partials; cloudpickle carries fn along
+            return fn(**task)
+
+        remote = ray.remote(num_cpus=1)(call)
+        pending = {remote.remote(**t): t for t in todo}
+        k = 0
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                write(pending.pop(ref), ray.get(ref))
+                k += 1
+                progress(k)
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,169 @@
+"""Simulated picking grid (paper 2.2.1, Fig. 3B).
+
+    python -m tangle_gym.experiments.picking_grid [--quick] [--replicas 10] [--seed 0] [--preset fast]
+           [--backend local|ray] [--workers 2] [--cache-dir DIR] [--out results/picking_grid]
+
+Grain type 0..4 x target type (spiky, non-spiky) x N_t in {50, 100, 150, 200} x N_g in
+{50, 100, 150, 200}, ``--replicas`` replicas each (paper: 10, i.e. 1,600 episodes), the
+scripted procedure otherwise (steel grains dropped 0.1 m above the pile, the magnet energised
+on full contact, 0.1 s dwell).  Replica k uses pile seed ``seed + k`` (the same pile for every
+grain type and count, so the comparison is paired) and pick seed ``seed + k``.
+
+Episodes spread over local worker processes (``--backend local``) or a Ray cluster
+(``--backend ray``, the ``distributed`` extra; ``$RAY_ADDRESS`` selects the cluster); every
+finished episode is appended to ``picking_grid.csv`` at once, so a stopped run resumes.
+``--quick``: types 0, 2, 4, N_t in {10, 20}, N_g in {10, 20}, 2 replicas.  Prints the mean and
+std of Pick/N_t per cell and the paper's trends (higher N_c and more grains pick more, more
+targets lower the ratio, spiky above non-spiky except at N_t = 50) as measured rank
+correlations; writes ``picking_grid.png`` shaped like Fig. 3B.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from ..geometry import GrainSpec
+from ..world import PickParams, World
+from .runner import run_tasks
+
+TASK_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", "seed", "preset"]
+RESULT_FIELDS = ["picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s"]
+_WORLDS: dict = {}
+
+
+def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset, cache_dir=None) -> dict:
+    """One pick; worlds (and their pile caches) are kept per worker process."""
+    key = (preset, cache_dir)
+    if key not in _WORLDS:
+        _WORLDS[key] = World(preset, cache_dir=cache_dir)
+    w = _WORLDS[key]
+    pile = w.pile(int(seed), target_type, int(n_targets))
+    r = w.pick(pile, PickParams(GrainSpec(int(grain_type), material="steel"), grain_count=int(n_grains),
+                                drop_height=0.1, energise_delay=0.0, dwell=0.1), seed=int(seed))
+    return dict(picked=r.n_picked, picking_ratio=round(r.picking_ratio, 5), grains_lifted=r.grains_lifted,
+                healthy=int(r.health.ok and pile.health.ok), problems="; ".join(pile.health.problems + r.health.problems),
+                sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2))
+
+
+def plan(a) -> list[dict]:
+    if a.quick:
+        types, nts, ngs, reps = [0, 2, 4], [10, 20], [10, 20], min(a.replicas, 2)
+    else:
+        types, nts, ngs, reps = [0, 1, 2, 3, 4], [50, 100, 150, 200], [50, 100, 150, 200], a.replicas
+    types, nts, ngs = a.types or types, a.n_targets or nts, a.n_grains or ngs
+    return [dict(grain_type=c, target_type=tt, n_targets=nt, n_grains=ng, replica=k, seed=a.seed + k, preset=a.preset)
+            for tt in a.target_types for nt in nts for ng in ngs for c in types for k in range(reps)]
+
+
+def trends(rows) -> dict:
+    """Spearman rank correlations of the picking ratio with N_c, N_g and N_t (all rows), and the
+    mean spiky minus non-spiky difference per N_t."""
+    r = np.array([float(x["picking_ratio"]) for x in rows])
+    out = {}
+    for k, name in (("grain_type", "N_c"), ("n_grains", "N_g"), ("n_targets", "N_t")):
+        v = np.array([float(x[k]) for x in rows])
+        out[name] = stats.spearmanr(v, r)[0] if np.ptp(v) > 0 and np.ptp(r) > 0 else float("nan")
+    for nt in sorted({int(x["n_targets"]) for x in rows}):
+        sp = [float(x["picking_ratio"]) for x in rows if x["target_type"] == "spiky" and int(x["n_targets"]) == nt]
+        ns = [float(x["picking_ratio"]) for x in rows if x["target_type"] == "non-spiky" and int(x["n_targets"]) == nt]
+        if sp and ns:
+            out[f"spiky - non-spiky at N_t={nt}"] = float(np.mean(sp) - np.mean(ns))
+    return out
+
+
+def report(rows, out: Path):
+    print("\nPick / N_t, mean +- std over replicas")
+    for tt in sorted({r["target_type"] for r in rows}):
+        for nt in sorted({int(r["n_targets"]) for r in rows}):
+            print(f"  {tt}, N_t = {nt}:")
+            for c in sorted({int(r["grain_type"]) for r in rows}):
+                cells = []
+                for ng in sorted({int(r["n_grains"]) for r in rows}):
+                    v = [float(r["picking_ratio"]) for r in rows if r["target_type"] == tt and int(r["n_targets"]) == nt
+                         and int(r["grain_type"]) == c and int(r["n_grains"]) == ng]
+                    if v:
+                        cells.append(f"N_g={ng}: {np.mean(v):.3f}+-{np.std(v):.3f}")
+                print(f"    type {c}: " + "  ".join(cells))
+    t = trends(rows)
+    print("\npaper's trends, as measured here (Spearman rho of the ratio with each factor; paper: N_c > 0, "
+          "N_g > 0, N_t < 0; spiky above non-spiky except at N_t = 50):")
+    for k, v in t.items():
+        print(f"  {k}: {v:+.3f}")
+    _plot(rows, out / "picking_grid.png")
+    return t
+
+
+def _plot(rows, path):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib missing (pip install 'tangle-gym[plot]'): no plot", file=sys.stderr)
+        return
+    tts = sorted({r["target_type"] for r in rows})
+    nts = sorted({int(r["n_targets"]) for r in rows})
+    fig, axes = plt.subplots(len(tts), len(nts), figsize=(3.2 * len(nts), 2.8 * len(tts)), squeeze=False,
+                             sharey=True)
+    for i, tt in enumerate(tts):
+        for j, nt in enumerate(nts):
+            ax = axes[i][j]
+            for c in sorted({int(r["grain_type"]) for r in rows}):
+                ngs = sorted({int(r["n_grains"]) for r in rows})
+                m, s = [], []
+                for ng in ngs:
+                    v = [float(r["picking_ratio"]) for r in rows if r["target_type"] == tt
+                         and int(r["n_targets"]) == nt and int(r["grain_type"]) == c and int(r["n_grains"]) == ng]
+                    m.append(np.mean(v) if v else np.nan)
+                    s.append(np.std(v) if v else np.nan)
+                ax.errorbar(ngs, m, yerr=s, fmt="o-", ms=3, capsize=2, label=f"type {c}")
+            ax.set_title(f"{tt}, N_t = {nt}", fontsize=8)
+            ax.set_xlabel("N_g", fontsize=8)
+            if j == 0:
+                ax.set_ylabel("Pick / N_t")
+    axes[0][0].legend(fontsize=6)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    print(f"plot: {path}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="tangle-gym picking-grid", description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--replicas", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--preset", default="fast", choices=["fast", "default", "reference"])
+    ap.add_argument("--target-types", nargs="+", default=["spiky", "non-spiky"], choices=["spiky", "non-spiky"])
+    ap.add_argument("--types", nargs="+", type=int, default=None, help="grain types (default 0..4; quick 0 2 4)")
+    ap.add_argument("--n-targets", nargs="+", type=int, default=None, help="N_t values (default 50 100 150 200)")
+    ap.add_argument("--n-grains", nargs="+", type=int, default=None, help="N_g values (default 50 100 150 200)")
+    ap.add_argument("--backend", default="local", choices=["local", "ray"])
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--cache-dir", default=None, help="shared on-disk pile cache (default $TANGLE_GYM_CACHE)")
+    ap.add_argument("--out", default="results/picking_grid")
+    a = ap.parse_args(argv)
+    if a.replicas < 1:
+        ap.error("--replicas must be >= 1")
+    if any(not 0 <= c <= 64 for c in a.types or []) or any(not 1 <= n <= 400 for n in a.n_targets or []) \
+            or any(not 1 <= n <= 200 for n in a.n_grains or []):
+        ap.error("grain types must be in 0..64, N_t in 1..400 and N_g in 1..200")
+    from functools import partial
+
+    out = Path(a.out)
+    rows = run_tasks(partial(replica, cache_dir=a.cache_dir), plan(a), out / "picking_grid.csv",
+                     TASK_FIELDS + RESULT_FIELDS, workers=a.workers, label="picking grid", backend=a.backend)
+    print(f"command: python -m tangle_gym.experiments.picking_grid {' '.join(sys.argv[1:] if argv is None else argv)}")
+    print(f"raw results: {out / 'picking_grid.csv'} ({len(rows)} episodes, {sum(int(r['healthy']) for r in rows)} "
+          f"healthy)")
+    report(rows, out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
