@@ -7,7 +7,8 @@ Set-up (paper): 800 segments poured into a cylinder of 50 mm diameter and 100 mm
 vibrated for 10 s; the height G_h = 2 z_com; P.F. = V_g / (pi d_c^2 / 4 G_h).  Sweeps:
 
 * ``types``: grain types 0..4 in acrylic (P.F. = 0.31 e^(-0.43 N_c) in the paper);
-* ``materials``: types 0..4 in acrylic, wood and steel (the paper: no notable effect);
+* ``materials``: types 0..4 in wood and steel (and acrylic without the types sweep; the paper:
+  no notable effect);
 * ``mass``: type 4 acrylic, granular mass 1 to 30 g in the same container (Fig. 1D);
 * ``ratio``: type 4 acrylic, container diameter 2 to 6 grain diameters (Fig. 1F), with the
   mass of the ``types`` sweep's type-4 pile.
@@ -69,8 +70,8 @@ def plan(args) -> list[dict]:
     if "types" in args.sweeps:
         for nc in range(5):
             add("types", nc, "acrylic", n_seg // (nc + 1), d_c)
-    if "materials" in args.sweeps:
-        for mat in MATERIALS:
+    if "materials" in args.sweeps:  # acrylic is the types sweep
+        for mat in (m for m in MATERIALS if m != "acrylic" or "types" not in args.sweeps):
             for nc in range(5):
                 add("materials", nc, mat, n_seg // (nc + 1), d_c)
     spec4 = GrainSpec(4, material="acrylic")

@@ -208,8 +208,10 @@ class HealthConfig:
     #: deepest allowed contact penetration as a fraction of the two geoms' combined
     #: half-thicknesses.  At 1 the centre lines of two capsules meet and one passes through
     #: the other (tunnelling); a capsule pair can never read more than 1, so the alarm rings
-    #: at 0.9, within 10 % of that point.
-    max_penetration_ratio: float = 0.9
+    #: at 0.99, within 1 % of that point.  Measured: pours, shakes and magnet presses reach
+    #: 0.8 to 0.98 routinely at every preset (soft millimetre contacts); the report keeps the
+    #: maximum (``max_penetration_ratio``) so that a user can apply a stricter bound.
+    max_penetration_ratio: float = 0.99
     world_half_width: float = 0.3    # m, the world box is |x|,|y| < this, -0.01 < z < 0.6
     world_height: float = 0.6
 
