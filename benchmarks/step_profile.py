@@ -1,0 +1,97 @@
+"""Where a simulation step's time goes, per pick phase, from MuJoCo's own timers.
+
+Run: python benchmarks/step_profile.py [--preset default] [--target-type non-spiky] [--nt 50] [--ng 50]
+                                       [--steps 50] [--options]
+
+Runs one pick with an observer that saves the state in the middle of each phase, then steps
+``--steps`` steps from each saved state and prints ms per step, contacts, constraint rows and
+the timers (collision, J M^-1 J' projection, solver).  ``--options`` also times solver options
+one at a time (iterations, cone, islands, warm start, integrator) from the approach state.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+
+import mujoco
+
+from tangle_gym.geometry import GrainSpec
+from tangle_gym.world import PickParams, World
+
+T = mujoco.mjtTimer
+
+
+def _time(m, state, steps):
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.mocap_pos[:], d.xfrc_applied[:] = state
+    mujoco.mj_forward(m, d)
+    for t in d.timer:
+        t.duration, t.number = 0, 0
+    t0 = time.perf_counter()
+    mujoco.mj_step(m, d, nstep=steps)
+    ms = (time.perf_counter() - t0) / steps * 1000
+    per = {k: d.timer[int(getattr(T, k))].duration / max(d.timer[int(getattr(T, k))].number, 1) * 1000
+           for k in ("mjTIMER_POS_COLLISION", "mjTIMER_POS_PROJECT", "mjTIMER_CONSTRAINT")}
+    return ms, d, per
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--target-type", default="non-spiky")
+    ap.add_argument("--nt", type=int, default=50)
+    ap.add_argument("--ng", type=int, default=50)
+    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--options", action="store_true")
+    a = ap.parse_args(argv)
+    w = World(a.preset)
+    pile = w.pile(0, a.target_type, a.nt)
+    params = PickParams(GrainSpec(4), grain_count=a.ng)
+    frames = {}
+
+    def obs(phase, scene, data):
+        frames.setdefault(phase, []).append((data.qpos.copy(), data.qvel.copy(), data.mocap_pos.copy(),
+                                             data.xfrc_applied.copy()))
+
+    w.pick(pile, params, seed=0, observer=obs)
+    scene = w.scene(pile, params)
+    m = scene.model
+    grains, targets = set(scene.grain_geoms.tolist()), set(scene.target_geoms.tolist())
+
+    def kind(g):
+        return "grain" if g in grains else "target" if g in targets else "magnet" if g == scene.magnet_geom else "static"
+
+    print(f"command: python benchmarks/step_profile.py {' '.join(sys.argv[1:] if argv is None else argv)}")
+    print(f"{a.preset}: {a.nt} {a.target_type} targets, {a.ng} type-4 grains; bodies {m.nbody}, geoms {m.ngeom}, "
+          f"dofs {m.nv}")
+    print(f"{'phase':>9} {'ms/step':>8} {'contacts':>8} {'rows':>6} {'collision':>9} {'projection':>10} {'solver':>7}")
+    for phase in ("drop", "approach", "lift", "hold"):
+        st = frames[phase][len(frames[phase]) // 2]
+        ms, d, per = _time(m, st, a.steps)
+        print(f"{phase:>9} {ms:>8.2f} {d.ncon:>8} {d.nefc:>6} {per['mjTIMER_POS_COLLISION']:>9.2f} "
+              f"{per['mjTIMER_POS_PROJECT']:>10.2f} {per['mjTIMER_CONSTRAINT']:>7.2f}")
+        pairs = Counter(tuple(sorted((kind(d.contact.geom1[i]), kind(d.contact.geom2[i])))) for i in range(d.ncon))
+        print(f"{'':>9} contacts by pair: " + ", ".join(f"{p[0]}-{p[1]} {n}" for p, n in pairs.most_common()))
+    if a.options:
+        st = frames["approach"][len(frames["approach"]) // 2]
+        base = _time(m, st, a.steps)[0]
+        print(f"\nsolver options from one approach state (ms/step; baseline {base:.2f}, same run):")
+        D = mujoco.mjtDisableBit
+        opts = [(f"iterations {k}", lambda mm, k=k: setattr(mm.opt, "iterations", k)) for k in (5, 10, 20, 40)]
+        opts += [("pyramidal cone", lambda mm: setattr(mm.opt, "cone", mujoco.mjtCone.mjCONE_PYRAMIDAL)),
+                 ("elliptic cone", lambda mm: setattr(mm.opt, "cone", mujoco.mjtCone.mjCONE_ELLIPTIC)),
+                 ("islands off", lambda mm: setattr(mm.opt, "disableflags", mm.opt.disableflags | int(D.mjDSBL_ISLAND))),
+                 ("warm start off",
+                  lambda mm: setattr(mm.opt, "disableflags", mm.opt.disableflags | int(D.mjDSBL_WARMSTART))),
+                 ("Euler", lambda mm: setattr(mm.opt, "integrator", mujoco.mjtIntegrator.mjINT_EULER))]
+        for name, f in opts:
+            m2 = m.__copy__()
+            f(m2)
+            ms = _time(m2, st, a.steps)[0]
+            print(f"  {name:>16}: {ms:6.2f}  ({ms / base:.2f}x)")
+
+
+if __name__ == "__main__":
+    main()
