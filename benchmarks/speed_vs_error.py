@@ -20,7 +20,7 @@ themselves) it measures:
 
 Every episode is appended to the CSV, so a stopped run resumes; the summary table and the
 plot (wall time against |ratio error|, Pareto front drawn, presets marked) are made from
-the CSV.  Packing fraction is reported by the packing experiment (issue 6), not here.
+the CSV.  ``--deterministic-only`` measures only the deterministic columns (minutes).  Packing fraction is reported by the packing experiment (issue 6), not here.
 """
 from __future__ import annotations
 
@@ -136,7 +136,7 @@ def run(args):
                                               sag_error_spiky_m=f"{sag['spiky']:.5f}",
                                               energy_gain_lift_m=f"{en['gain_lift']:.3e}",
                                               energy_drift_J=f"{en['drift']:.3e}"))
-        for e in range(args.episodes):
+        for e in range(0 if args.deterministic_only else args.episodes):
             if (name, str(e)) in done:
                 continue
             pile = world.pile(e % args.piles, args.target_type, args.nt)
@@ -157,18 +157,23 @@ def report(args, names):
     rows = _rows(out)
     det = {r["setting"]: r for r in _rows(out.with_name(out.stem + "_deterministic.csv"))}
     by = {n: [r for r in rows if r["setting"] == n] for n in names}
-    ref = np.array([float(r["picking_ratio"]) for r in by["reference"]])
+    ref = np.array([float(r["picking_ratio"]) for r in by.get("reference", [])])
     print(f"command: python benchmarks/speed_vs_error.py {' '.join(sys.argv[1:])}")
     print(f"scene: N_t={args.nt} {args.target_type}, N_g={args.ng} type {args.grain_type}; episode e: pile e % "
           f"{args.piles}, pick seed e")
     hdr = (f"{'setting':>22} {'n':>3} {'pick s':>7} {'x ref':>6} {'ratio':>6} {'+-95%':>6} {'diff':>7} {'+-95%':>6} "
            f"{'pen':>5} {'sag ns mm':>9} {'sag sp mm':>9} {'E lift m':>9} {'ok':>5}")
     print(hdr)
-    t_ref = statistics.median(float(r["pick_wall_s"]) for r in by["reference"]) if by["reference"] else float("nan")
+    t_ref = statistics.median(float(r["pick_wall_s"]) for r in by["reference"]) if by.get("reference") else float("nan")
     summary = []
     for n in names:
         rs = by[n]
         if not rs:
+            dd = det.get(n)
+            if dd:  # deterministic measures only
+                print(f"{n:>22} {0:>3} {'-':>7} {'-':>6} {'-':>6} {'-':>6} {'-':>7} {'-':>6} {'-':>5} "
+                      f"{float(dd['sag_error_nonspiky_m']) * 1000:>9.2f} {float(dd['sag_error_spiky_m']) * 1000:>9.2f} "
+                      f"{float(dd['energy_gain_lift_m']):>9.1e} {'-':>5}")
             continue
         x = np.array([float(r["picking_ratio"]) for r in rs])
         t = statistics.median(float(r["pick_wall_s"]) for r in rs)
@@ -185,7 +190,7 @@ def report(args, names):
         summary.append(dict(setting=n, n=len(x), pick_s=t, ratio=x.mean(), ci=ci, diff=d, diff_ci=dh, pen=pen,
                             sag_nonspiky_m=sag_n / 1000, sag_spiky_m=sag_s / 1000, energy_lift_m=el, healthy=ok))
     Path(args.out).with_suffix(".json").write_text(json.dumps(summary, indent=1))
-    if args.plot:
+    if args.plot and summary:
         _plot(summary, args.plot)
 
 
@@ -229,10 +234,14 @@ def main(argv=None):
     ap.add_argument("--plot", default="docs/img/speed_vs_error.png")
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--report-only", action="store_true", help="only print the table and plot from the CSV")
+    ap.add_argument("--deterministic-only", action="store_true",
+                    help="only the deterministic measures (sag, energy gain on a pile of --nt targets), no picks")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     if args.report_only:
-        names = list(dict.fromkeys(r["setting"] for r in _rows(Path(args.out))))
+        out = Path(args.out)
+        names = list(dict.fromkeys([r["setting"] for r in _rows(out)]
+                                   + [r["setting"] for r in _rows(out.with_name(out.stem + "_deterministic.csv"))]))
         report(args, names)
     else:
         run(args)

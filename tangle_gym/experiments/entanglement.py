@@ -26,7 +26,7 @@ import numpy as np
 from ..geometry import GrainSpec, count_entanglements
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
-from .fitting import compare_table, fit_power
+from .fitting import compare_table, fit_power, pyplot
 from .runner import read_rows, run_tasks
 
 PAPER = {"E_c": {"a": 3.5, "b": -0.44}, "E_g": {"a": 3.5, "b": 0.57}}
@@ -87,13 +87,8 @@ def report(rows, out: Path) -> dict:
 
 
 def _plot(rows, series, fits, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("matplotlib missing (pip install 'tangle-gym[plot]'): no plot", file=sys.stderr)
+    plt = pyplot()
+    if plt is None:
         return
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     for ax, k in zip(axes, ("E_c", "E_g")):

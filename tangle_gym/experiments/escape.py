@@ -28,7 +28,7 @@ import numpy as np
 from ..geometry import GrainSpec
 from ..world import default_config
 from ..world.granular import hourglass_escape
-from .fitting import compare_table, fit_exponential, fit_power
+from .fitting import compare_table, fit_exponential, fit_power, pyplot
 from .runner import read_rows, run_tasks
 
 PAPER = {"E.R.": {"a": 32.95, "b": -0.61}, "phi": {"a": 1.13, "b": 2.43}}
@@ -119,13 +119,8 @@ def report(rows, out: Path) -> dict:
 
 
 def _plot(rows, series, sel, pts, fits, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("matplotlib missing (pip install 'tangle-gym[plot]'): no plot", file=sys.stderr)
+    plt = pyplot()
+    if plt is None:
         return
     fig, ax = plt.subplots(1, 4, figsize=(15, 3.4))
     for c, (q, _, r2) in sel.items():

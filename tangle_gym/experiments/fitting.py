@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 from scipy.optimize import OptimizeWarning, curve_fit
 
-__all__ = ["fit_exponential", "fit_power", "compare_table"]
+__all__ = ["fit_exponential", "fit_power", "compare_table", "pyplot"]
 
 
 def _xy(x, y):
@@ -50,3 +50,18 @@ def compare_table(law: str, ours: dict, paper: dict) -> str:
         o = ours[k]
         lines.append(f"{k:>9} {o:>10.4g} {p:>10.4g} {(o - p) / abs(p):>+10.1%}")
     return "\n".join(lines)
+
+
+def pyplot():
+    """matplotlib.pyplot on the headless Agg backend, or None (with a note) when matplotlib is missing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        import sys
+
+        print("matplotlib missing (pip install 'tangle-gym[plot]'): no plot", file=sys.stderr)
+        return None
+    return plt

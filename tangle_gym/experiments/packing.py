@@ -29,7 +29,7 @@ import numpy as np
 from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
-from .fitting import compare_table, fit_exponential
+from .fitting import compare_table, fit_exponential, pyplot
 from .runner import run_tasks
 
 PAPER = {"a": 0.31, "b": -0.43}
@@ -117,13 +117,8 @@ def report(rows: list[dict], out: Path) -> dict:
 
 
 def _plot(rows, fit, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("matplotlib missing (pip install 'tangle-gym[plot]'): no plot", file=sys.stderr)
+    plt = pyplot()
+    if plt is None:
         return
     panels = [s for s in ("types", "mass", "ratio") if any(r["sweep"] == s for r in rows)] or ["types"]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)

@@ -28,6 +28,7 @@ from scipy import stats
 
 from ..geometry import GrainSpec
 from ..world import PickParams, World
+from .fitting import pyplot
 from .runner import run_tasks
 
 TASK_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", "seed", "preset"]
@@ -98,13 +99,8 @@ def report(rows, out: Path):
 
 
 def _plot(rows, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("matplotlib missing (pip install 'tangle-gym[plot]'): no plot", file=sys.stderr)
+    plt = pyplot()
+    if plt is None:
         return
     tts = sorted({r["target_type"] for r in rows})
     nts = sorted({int(r["n_targets"]) for r in rows})

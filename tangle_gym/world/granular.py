@@ -17,7 +17,7 @@ import numpy as np
 from .config import WorldConfig
 from .health import HealthMonitor, HealthReport
 from .protocol import _place_grains, _run, grain_polylines
-from .scene import build_scene
+from .scene import Scene, build_scene
 
 __all__ = ["GranularResult", "pour_and_vibrate", "EscapeResult", "hourglass_escape"]
 
@@ -44,6 +44,38 @@ class GranularResult:
     sim_time: float
     wall_time: float
     samples: list = field(default_factory=list)
+
+
+def _pour(scene: Scene, seed: int, z_floor: float):
+    """Place the scene's grains in a random column above ``z_floor`` and let them fall and come to
+    rest.  Returns (data, monitor, report, simulated seconds)."""
+    cfg = scene.cfg
+    m = scene.model
+    data = mujoco.MjData(m)
+    pos, quat = _place_grains(scene, np.random.default_rng(seed), z_floor + 0.002)
+    # a tall column falls fast by itself: a blow-up is a speed above free fall from its top (+1 m/s)
+    drop = max(float(pos[:, 2].max()) - z_floor, 0.0)
+    v_fall = float(np.sqrt(2 * cfg.solver.gravity * drop))
+    if v_fall + 1.0 > cfg.health.max_speed:
+        scene.cfg = cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
+    for i in range(scene.n_grains):
+        a = scene.grain_qadr[i]
+        data.qpos[a:a + 3] = pos[i]
+        data.qpos[a + 3:a + 7] = quat[i]
+    mujoco.mj_forward(m, data)
+    mon = HealthMonitor(scene)
+    rep = HealthReport()
+    gd = scene.grain_dadr[:, None] + np.arange(3)
+
+    def still(d):
+        return float(np.abs(d.qvel[gd]).max()) < 0.05
+
+    def impacting(d):
+        return float(np.abs(d.qvel[gd]).max()) > cfg.solver.impact_speed
+
+    t_fall = np.sqrt(2 * max(drop, 0.01) / cfg.solver.gravity)
+    sim = _run(scene, data, mon, "pour", t_fall + 1.5, rep, until=still, min_time=t_fall + 0.2, fine_while=impacting)
+    return data, mon, rep, sim
 
 
 def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, container_height: float, seed: int,
@@ -76,32 +108,7 @@ def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, c
                       health=dataclasses.replace(cfg.health, world_height=max(cfg.health.world_height, 2.0)))
     scene = build_scene(cfg, grain_specs, 0, None)
     m = scene.model
-    data = mujoco.MjData(m)
-    rng = np.random.default_rng(seed)
-    pos, quat = _place_grains(scene, rng, 0.002)
-    # a tall column falls fast by itself: a blow-up is a speed above free fall from its top (+1 m/s)
-    v_fall = float(np.sqrt(2 * cfg.solver.gravity * max(float(pos[:, 2].max()), 0.0)))
-    if v_fall + 1.0 > cfg.health.max_speed:
-        cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
-        scene.cfg = cfg
-    for i in range(scene.n_grains):
-        a = scene.grain_qadr[i]
-        data.qpos[a:a + 3] = pos[i]
-        data.qpos[a + 3:a + 7] = quat[i]
-    mujoco.mj_forward(m, data)
-    mon = HealthMonitor(scene)
-    rep = HealthReport()
-    g = cfg.solver.gravity
-    gd = scene.grain_dadr[:, None] + np.arange(3)
-
-    def still(d):
-        return float(np.abs(d.qvel[gd]).max()) < 0.05
-
-    t_fall = np.sqrt(2 * max(float(pos[:, 2].max()), 0.01) / g)
-    def impacting(d):
-        return float(np.abs(d.qvel[gd]).max()) > cfg.solver.impact_speed
-
-    sim = _run(scene, data, mon, "pour", t_fall + 1.5, rep, until=still, min_time=t_fall + 0.2, fine_while=impacting)
+    data, mon, rep, sim = _pour(scene, seed, 0.0)
     ci = scene.container_mocap
     samples = []
     state = {"next": 0.0}
@@ -171,31 +178,8 @@ def hourglass_escape(cfg: WorldConfig, grain_specs, d_c: float, d_h: float, seed
                       health=dataclasses.replace(cfg.health, world_height=max(cfg.health.world_height, 3.0)))
     scene = build_scene(cfg, grain_specs, 0, None, container=box)
     m = scene.model
-    data = mujoco.MjData(m)
-    rng = np.random.default_rng(seed)
     z_floor = box.floor_of_upper(cfg)
-    pos, quat = _place_grains(scene, rng, z_floor + 0.002)
-    v_fall = float(np.sqrt(2 * cfg.solver.gravity * max(float(pos[:, 2].max() - z_floor), 0.0)))
-    if v_fall + 1.0 > cfg.health.max_speed:
-        cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
-        scene.cfg = cfg
-    for i in range(scene.n_grains):
-        a = scene.grain_qadr[i]
-        data.qpos[a:a + 3] = pos[i]
-        data.qpos[a + 3:a + 7] = quat[i]
-    mujoco.mj_forward(m, data)
-    mon = HealthMonitor(scene)
-    rep = HealthReport()
-    gd = scene.grain_dadr[:, None] + np.arange(3)
-
-    def still(d):
-        return float(np.abs(d.qvel[gd]).max()) < 0.05
-
-    def impacting(d):
-        return float(np.abs(d.qvel[gd]).max()) > cfg.solver.impact_speed
-
-    t_fall = np.sqrt(2 * max(float(pos[:, 2].max() - z_floor), 0.01) / cfg.solver.gravity)
-    sim = _run(scene, data, mon, "pour", t_fall + 1.5, rep, until=still, min_time=t_fall + 0.2, fine_while=impacting)
+    data, mon, rep, sim = _pour(scene, seed, z_floor)
     mujoco.mj_kinematics(m, data)
     com = data.xipos[scene.grain_body, 2]
     upper = com > z_floor
