@@ -33,7 +33,10 @@ def _key(task: dict) -> tuple:
 
 
 def _progress(done: int, total: int, label: str):
-    print(f"\r{label}: {done}/{total} replicas", end="" if done < total else "\n", file=sys.stderr, flush=True)
+    if sys.stderr.isatty():
+        print(f"\r{label}: {done}/{total} replicas", end="" if done < total else "\n", file=sys.stderr, flush=True)
+    elif done == total or done % max(total // 10, 1) == 0:  # logs: a line every tenth
+        print(f"{label}: {done}/{total} replicas", file=sys.stderr, flush=True)
 
 
 def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 1, label: str = "run",
