@@ -45,7 +45,10 @@ def single(args, kw) -> float:
 
 
 def vector(args, kw, workers: int) -> float:
-    envs = gym.make_vec(args.env, num_envs=workers, vectorization_mode="async", **kw)
+    # SAME_STEP: every step picks.  Gymnasium's default (NEXT_STEP) spends the step after each
+    # one-step episode on a reset that ignores the action, which would double the count.
+    envs = gym.make_vec(args.env, num_envs=workers, vectorization_mode="async",
+                        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}, **kw)
     a = np.repeat(_action(kw, args.env, args.grains)[None], workers, axis=0)
     envs.reset(seed=list(range(workers)))
     for _ in range(max(args.pile_pool // workers, 1)):  # warm each worker's pile cache
@@ -53,7 +56,7 @@ def vector(args, kw, workers: int) -> float:
     n = max(args.steps // workers, 1)
     t = time.perf_counter()
     for _ in range(n):
-        envs.step(a)  # one-step episodes: each step picks, then autoresets
+        envs.step(a)  # one-step episodes: each step picks and resets in the same call
     envs.close()
     return n * workers / (time.perf_counter() - t)
 
