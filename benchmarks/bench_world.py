@@ -26,15 +26,15 @@ resumes where it stopped; the CSV is the raw data behind docs/performance.md):
 from __future__ import annotations
 
 import argparse
-import csv
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
+from tangle_gym.experiments.fitting import mean_ci, welch_diff
+from tangle_gym.experiments.runner import append_rows, read_rows
 from tangle_gym.geometry import GrainSpec
 from tangle_gym.world import PickParams, World
 from tangle_gym.world.protocol import make_pile, pick
@@ -42,23 +42,6 @@ from tangle_gym.world.protocol import make_pile, pick
 FIELDS = ["kind", "preset", "n_targets", "n_grains", "grain_type", "target_type", "pile_seed", "pick_seed",
           "n_picked", "picking_ratio", "grains_lifted", "pick_wall_s", "pile_wall_s", "episode_wall_s", "sim_s",
           "healthy", "max_penetration_ratio", "problems"]
-
-
-def _load(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    with path.open() as f:
-        return list(csv.DictReader(f))
-
-
-def _append(path: Path, row: dict):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    new = not path.exists()
-    with path.open("a", newline="") as f:
-        w = csv.DictWriter(f, FIELDS)
-        if new:
-            w.writeheader()
-        w.writerow(row)
 
 
 def _key(r: dict) -> tuple:
@@ -90,7 +73,7 @@ def run_episode(kind, world: World, nt, ng, grain_type, target_type, pile_seed, 
 def _episodes(args, kind, plan):
     """Run the planned episodes (skipping those already in the CSV); return all rows of this plan."""
     out = Path(args.out)
-    done = {_key(r): r for r in _load(out)}
+    done = {_key(r): r for r in read_rows(out)}
     worlds = {}
     rows = []
     for spec in plan:
@@ -102,7 +85,7 @@ def _episodes(args, kind, plan):
         if preset not in worlds:
             worlds[preset] = World(preset, cache_dir=args.cache_dir)
         row = run_episode(kind, worlds[preset], *spec[1:])
-        _append(out, row)
+        append_rows(out, FIELDS, [row])
         print("  " + ", ".join(f"{k}={row[k]}" for k in ("preset", "n_targets", "n_grains", "grain_type", "pile_seed",
                                                           "pick_seed", "n_picked", "episode_wall_s", "healthy")),
               file=sys.stderr, flush=True)
@@ -159,13 +142,6 @@ def speed(args):
                     print(f"  {p:>9} type {nc}: k = {k:.2f} over N_t + N_g = {[q[0] for q in pts]}")
 
 
-def _ci(x, level=0.95):
-    x = np.asarray(x, float)
-    if len(x) < 2:
-        return float("nan")
-    return float(stats.t.ppf(0.5 + level / 2, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
-
-
 def accuracy(args):
     plan = [(p, args.nt, args.ng, args.grain_type, args.target_type, e % args.piles, e)
             for p in args.presets for e in range(args.episodes)]
@@ -181,15 +157,11 @@ def accuracy(args):
     for p, x in by.items():
         ok = sum(int(r["healthy"]) for r in rows if r["preset"] == p)
         if ref is not None and p != "reference" and len(ref) > 1 and len(x) > 1:
-            d = x.mean() - ref.mean()
-            se = np.sqrt(x.var(ddof=1) / len(x) + ref.var(ddof=1) / len(ref))
-            dof = se ** 4 / ((x.var(ddof=1) / len(x)) ** 2 / (len(x) - 1) + (ref.var(ddof=1) / len(ref)) ** 2 / (len(ref) - 1)) \
-                if se > 0 else 1
-            half = stats.t.ppf(0.975, dof) * se if se > 0 else 0.0
+            d, half = welch_diff(x, ref)
             dd = f"{d:+.3f} {half:>8.3f}"
         else:
             dd = f"{'':>11} {'':>8}"
-        print(f"{p:>9} {len(x):>3} {x.mean():>10.3f} {_ci(x):>8.3f} {dd} {wall[p]:>12.2f} {ok:>5}/{len(x)}")
+        print(f"{p:>9} {len(x):>3} {x.mean():>10.3f} {mean_ci(x):>8.3f} {dd} {wall[p]:>12.2f} {ok:>5}/{len(x)}")
 
 
 def main(argv=None):

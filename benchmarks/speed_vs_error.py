@@ -25,7 +25,6 @@ the CSV.  ``--deterministic-only`` measures only the deterministic columns (minu
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses as dc
 import json
 import statistics
@@ -34,8 +33,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
+from tangle_gym.experiments.fitting import mean_ci, welch_diff
+from tangle_gym.experiments.runner import append_rows, read_rows
 from tangle_gym.geometry import GrainSpec
 from tangle_gym.world import PickParams, World, default_config
 from tangle_gym.world.validation import cantilever_sag, settling_energy_gain
@@ -79,33 +79,6 @@ FIELDS = ["setting", "pile_seed", "pick_seed", "n_picked", "picking_ratio", "pic
 DET_FIELDS = ["setting", "sag_error_nonspiky_m", "sag_error_spiky_m", "energy_gain_lift_m", "energy_drift_J"]
 
 
-def _rows(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    with path.open() as f:
-        return list(csv.DictReader(f))
-
-
-def _append(path: Path, fields, row: dict):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    new = not path.exists()
-    with path.open("a", newline="") as f:
-        w = csv.DictWriter(f, fields)
-        if new:
-            w.writeheader()
-        w.writerow(row)
-
-
-def _welch(x, ref):
-    d = x.mean() - ref.mean()
-    vx, vr = x.var(ddof=1) / len(x), ref.var(ddof=1) / len(ref)
-    se = np.sqrt(vx + vr)
-    if se == 0:
-        return d, 0.0
-    dof = se**4 / (vx**2 / (len(x) - 1) + vr**2 / (len(ref) - 1))
-    return d, float(stats.t.ppf(0.975, dof) * se)
-
-
 def _pareto(points):
     """Indices of the points not beaten in both time and error (lower is better)."""
     keep = []
@@ -124,18 +97,18 @@ def run(args):
     if "reference" not in names:
         names = ["reference"] + names
     out, det_out = Path(args.out), Path(args.out).with_name(Path(args.out).stem + "_deterministic.csv")
-    done = {(r["setting"], r["pick_seed"]) for r in _rows(out)}
-    det_done = {r["setting"] for r in _rows(det_out)}
+    done = {(r["setting"], r["pick_seed"]) for r in read_rows(out)}
+    det_done = {r["setting"] for r in read_rows(det_out)}
     for name in names:
         cfg = settings[name]
         world = World(cfg, cache_dir=args.cache_dir)
         if name not in det_done:
             sag = {tt: cantilever_sag(cfg, tt).max_error for tt in ("non-spiky", "spiky")}
             en = settling_energy_gain(cfg, world.pile(0, args.target_type, args.nt))
-            _append(det_out, DET_FIELDS, dict(setting=name, sag_error_nonspiky_m=f"{sag['non-spiky']:.5f}",
+            append_rows(det_out, DET_FIELDS, [dict(setting=name, sag_error_nonspiky_m=f"{sag['non-spiky']:.5f}",
                                               sag_error_spiky_m=f"{sag['spiky']:.5f}",
                                               energy_gain_lift_m=f"{en['gain_lift']:.3e}",
-                                              energy_drift_J=f"{en['drift']:.3e}"))
+                                              energy_drift_J=f"{en['drift']:.3e}")])
         for e in range(0 if args.deterministic_only else args.episodes):
             if (name, str(e)) in done:
                 continue
@@ -146,7 +119,7 @@ def run(args):
                        pile_wall_s=round(pile.wall_time, 3), healthy=int(res.health.ok and pile.health.ok),
                        max_penetration_ratio=round(max(p.max_penetration_ratio for p in res.health.phases), 3),
                        problems="; ".join(pile.health.problems + res.health.problems))
-            _append(out, FIELDS, row)
+            append_rows(out, FIELDS, [row])
             print(f"  {name}: episode {e} picked {res.n_picked}/{args.nt} in {res.wall_time:.1f} s", file=sys.stderr,
                   flush=True)
     report(args, names)
@@ -154,8 +127,8 @@ def run(args):
 
 def report(args, names):
     out = Path(args.out)
-    rows = _rows(out)
-    det = {r["setting"]: r for r in _rows(out.with_name(out.stem + "_deterministic.csv"))}
+    rows = read_rows(out)
+    det = {r["setting"]: r for r in read_rows(out.with_name(out.stem + "_deterministic.csv"))}
     by = {n: [r for r in rows if r["setting"] == n] for n in names}
     ref = np.array([float(r["picking_ratio"]) for r in by.get("reference", [])])
     print(f"command: python benchmarks/speed_vs_error.py {' '.join(sys.argv[1:])}")
@@ -177,8 +150,8 @@ def report(args, names):
             continue
         x = np.array([float(r["picking_ratio"]) for r in rs])
         t = statistics.median(float(r["pick_wall_s"]) for r in rs)
-        ci = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)) if len(x) > 1 else float("nan")
-        d, dh = _welch(x, ref) if n != "reference" and len(x) > 1 and len(ref) > 1 else (0.0, 0.0)
+        ci = mean_ci(x)
+        d, dh = welch_diff(x, ref) if n != "reference" and len(x) > 1 and len(ref) > 1 else (0.0, 0.0)
         pen = max(float(r["max_penetration_ratio"]) for r in rs)
         ok = sum(int(r["healthy"]) for r in rs)
         dd = det.get(n, {})
@@ -240,8 +213,8 @@ def main(argv=None):
     t0 = time.perf_counter()
     if args.report_only:
         out = Path(args.out)
-        names = list(dict.fromkeys([r["setting"] for r in _rows(out)]
-                                   + [r["setting"] for r in _rows(out.with_name(out.stem + "_deterministic.csv"))]))
+        names = list(dict.fromkeys([r["setting"] for r in read_rows(out)]
+                                   + [r["setting"] for r in read_rows(out.with_name(out.stem + "_deterministic.csv"))]))
         report(args, names)
     else:
         run(args)

@@ -124,3 +124,18 @@ def test_picking_grid_on_a_local_ray_instance_matches_local(tmp_path):
         with open(tmp_path / k / "picking_grid.csv") as f:
             rows[k] = sorted((r["grain_type"], r["n_grains"], r["picked"]) for r in csv.DictReader(f))
     assert rows["local"] == rows["ray"] and len(rows["ray"]) == 2  # same seeds, same picks
+
+
+def test_confidence_intervals_match_scipy():
+    from scipy import stats
+
+    from tangle_gym.experiments.fitting import mean_ci, welch_diff
+
+    rng = np.random.default_rng(1)
+    x, ref = rng.normal(0.3, 0.1, 20), rng.normal(0.2, 0.2, 15)
+    lo, hi = stats.t.interval(0.95, len(x) - 1, loc=x.mean(), scale=stats.sem(x))
+    assert mean_ci(x) == pytest.approx((hi - lo) / 2)
+    d, half = welch_diff(x, ref)
+    ci = stats.ttest_ind(x, ref, equal_var=False).confidence_interval(0.95)
+    assert d == pytest.approx(x.mean() - ref.mean()) and half == pytest.approx((ci.high - ci.low) / 2)
+    assert welch_diff(np.ones(3), np.zeros(4)) == (1.0, 0.0) and np.isnan(mean_ci([1.0]))

@@ -17,7 +17,6 @@ grains; vertical vibration as in the packing experiment; the container is 100 mm
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from ..geometry import GrainSpec, count_entanglements
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_power, pyplot
-from .runner import read_rows, run_tasks
+from .runner import append_rows, read_rows, run_tasks
 
 PAPER = {"E_c": {"a": 3.5, "b": -0.44}, "E_g": {"a": 3.5, "b": 0.57}}
 TASK_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "vibrate_time"]
@@ -47,15 +46,10 @@ def replica(n_corners, mass_g, replica, seed, preset, vibrate_time, out_dir=None
     ec = [e.E_c for _, e in series if e is not None] or [final.E_c]
     eg = [e.E_g for _, e in series if e is not None] or [final.E_g]
     if out_dir is not None:
-        path = Path(out_dir) / "entanglement_time.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as f:
-            w = csv.writer(f)
-            if new:
-                w.writerow(["n_corners", "mass_g", "replica", "seed", "preset", "t", "E_c", "E_g"])
-            for t, e in series:
-                if e is not None:
-                    w.writerow([n_corners, mass_g, replica, seed, preset, round(t, 4), e.E_c, e.E_g])
+        keys = ["n_corners", "mass_g", "replica", "seed", "preset", "t", "E_c", "E_g"]
+        append_rows(Path(out_dir) / "entanglement_time.csv", keys,
+                    [dict(zip(keys, [n_corners, mass_g, replica, seed, preset, round(t, 4), e.E_c, e.E_g]))
+                     for t, e in series if e is not None])
     return dict(n_grains=n, container_diameter=round(d_c, 5), E_c=round(float(np.mean(ec)), 4),
                 E_g=round(float(np.mean(eg)), 4), E_c_final=round(final.E_c, 4), E_g_final=round(final.E_g, 4),
                 n_samples=len(r.samples), healthy=int(r.health.ok), problems="; ".join(r.health.problems),

@@ -18,7 +18,6 @@ replica), ``escape_time.csv`` (N_eg(t)), ``escape.png`` and the printed fits.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from functools import partial
 from pathlib import Path
@@ -29,7 +28,7 @@ from ..geometry import GrainSpec
 from ..world import default_config
 from ..world.granular import hourglass_escape
 from .fitting import compare_table, fit_exponential, fit_power, pyplot
-from .runner import read_rows, run_tasks
+from .runner import append_rows, read_rows, run_tasks
 
 PAPER = {"E.R.": {"a": 32.95, "b": -0.61}, "phi": {"a": 1.13, "b": 2.43}}
 R2_MIN = 0.95
@@ -57,14 +56,10 @@ def replica(n_corners, d_h_over_d_g, mass_g, replica, seed, preset, vibrate_time
     T = float(r.t[-1])
     er = float(r.n_escaped[-1]) / T
     if out_dir is not None:
-        path = Path(out_dir) / "escape_time.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as f:
-            w = csv.writer(f)
-            if new:
-                w.writerow(["n_corners", "d_h_over_d_g", "mass_g", "replica", "seed", "preset", "t", "n_escaped"])
-            for t, c in zip(r.t, r.n_escaped):
-                w.writerow([n_corners, d_h_over_d_g, mass_g, replica, seed, preset, round(float(t), 4), int(c)])
+        keys = ["n_corners", "d_h_over_d_g", "mass_g", "replica", "seed", "preset", "t", "n_escaped"]
+        append_rows(Path(out_dir) / "escape_time.csv", keys,
+                    [dict(zip(keys, [n_corners, d_h_over_d_g, mass_g, replica, seed, preset, round(float(t), 4), int(c)]))
+                     for t, c in zip(r.t, r.n_escaped)])
     d_h_mm = d_h * 1000
     return dict(n_grains=n, d_g_mm=round(d_g * 1000, 3), d_h_mm=round(d_h_mm, 3), n_escaped=int(r.n_escaped[-1]),
                 escape_rate=round(er, 4), r2=round(linear_r2(r.t, r.n_escaped), 4),

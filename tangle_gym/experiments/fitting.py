@@ -4,9 +4,10 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from scipy import stats
 from scipy.optimize import OptimizeWarning, curve_fit
 
-__all__ = ["fit_exponential", "fit_power", "compare_table", "pyplot"]
+__all__ = ["fit_exponential", "fit_power", "compare_table", "mean_ci", "welch_diff", "pyplot"]
 
 
 def _xy(x, y):
@@ -41,6 +42,27 @@ def fit_power(x, y) -> tuple[float, float]:
         warnings.simplefilter("ignore", OptimizeWarning)
         (a, b), _ = curve_fit(lambda t, a, b: a * t**b, x, y, p0=(np.exp(la0), b0), maxfev=20000)
     return float(a), float(b)
+
+
+def mean_ci(x, level: float = 0.95) -> float:
+    """Half-width of the t confidence interval of the mean of ``x`` (NaN for fewer than 2 values)."""
+    x = np.asarray(x, float)
+    if len(x) < 2:
+        return float("nan")
+    return float(stats.t.ppf(0.5 + level / 2, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
+
+
+def welch_diff(x, ref, level: float = 0.95) -> tuple[float, float]:
+    """(mean(x) - mean(ref), half-width of its Welch t interval); the half-width is 0 when both
+    samples are constant."""
+    x, ref = np.asarray(x, float), np.asarray(ref, float)
+    d = float(x.mean() - ref.mean())
+    vx, vr = x.var(ddof=1) / len(x), ref.var(ddof=1) / len(ref)
+    se = np.sqrt(vx + vr)
+    if se == 0:
+        return d, 0.0
+    dof = se**4 / (vx**2 / (len(x) - 1) + vr**2 / (len(ref) - 1))
+    return d, float(stats.t.ppf(0.5 + level / 2, dof) * se)
 
 
 def compare_table(law: str, ours: dict, paper: dict) -> str:

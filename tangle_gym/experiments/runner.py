@@ -17,7 +17,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-__all__ = ["run_tasks", "read_rows"]
+__all__ = ["run_tasks", "read_rows", "append_rows"]
 
 
 def read_rows(path) -> list[dict]:
@@ -26,6 +26,18 @@ def read_rows(path) -> list[dict]:
         return []
     with path.open() as f:
         return list(csv.DictReader(f))
+
+
+def append_rows(path, fields, rows) -> None:
+    """Append dict ``rows`` to the CSV at ``path`` (header written when the file is new)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fields)
+        if new:
+            w.writeheader()
+        w.writerows(rows)
 
 
 def _key(task: dict) -> tuple:
