@@ -39,14 +39,15 @@ from tangle_gym.geometry import GrainSpec
 from tangle_gym.world import PickParams, World
 from tangle_gym.world.protocol import make_pile, pick
 
-FIELDS = ["kind", "preset", "n_targets", "n_grains", "grain_type", "target_type", "pile_seed", "pick_seed",
+FIELDS = ["kind", "preset", "config_key", "n_targets", "n_grains", "grain_type", "target_type", "pile_seed", "pick_seed",
           "n_picked", "picking_ratio", "grains_lifted", "pick_wall_s", "pile_wall_s", "episode_wall_s", "sim_s",
           "healthy", "max_penetration_ratio", "problems"]
 
 
 def _key(r: dict) -> tuple:
-    return tuple(str(r[k]) for k in ("kind", "preset", "n_targets", "n_grains", "grain_type", "target_type",
-                                     "pile_seed", "pick_seed"))
+    # config_key: a hash of every physical constant of the preset; rows of older physics are not reused
+    return tuple(str(r.get(k, "")) for k in ("kind", "preset", "config_key", "n_targets", "n_grains", "grain_type",
+                                             "target_type", "pile_seed", "pick_seed"))
 
 
 def run_episode(kind, world: World, nt, ng, grain_type, target_type, pile_seed, pick_seed) -> dict:
@@ -61,7 +62,7 @@ def run_episode(kind, world: World, nt, ng, grain_type, target_type, pile_seed, 
         pile = world.pile(pile_seed, target_type, nt)
         res = world.pick(pile, params, seed=pick_seed)
         pile_wall, episode = pile.wall_time, res.wall_time
-    return dict(kind=kind, preset=world.cfg.preset, n_targets=nt, n_grains=ng, grain_type=grain_type,
+    return dict(kind=kind, preset=world.cfg.preset, config_key=world.cfg.key(), n_targets=nt, n_grains=ng, grain_type=grain_type,
                 target_type=target_type, pile_seed=pile_seed, pick_seed=pick_seed, n_picked=res.n_picked,
                 picking_ratio=res.picking_ratio, grains_lifted=res.grains_lifted, pick_wall_s=round(res.wall_time, 3),
                 pile_wall_s=round(pile_wall, 3), episode_wall_s=round(episode, 3), sim_s=round(res.sim_time, 4),
@@ -77,13 +78,13 @@ def _episodes(args, kind, plan):
     worlds = {}
     rows = []
     for spec in plan:
-        row_key = tuple(str(x) for x in (kind,) + spec)
-        if row_key in done:
-            rows.append(done[row_key])
-            continue
         preset = spec[0]
         if preset not in worlds:
             worlds[preset] = World(preset, cache_dir=args.cache_dir)
+        row_key = tuple(str(x) for x in (kind, preset, worlds[preset].cfg.key()) + spec[1:])
+        if row_key in done:
+            rows.append(done[row_key])
+            continue
         row = run_episode(kind, worlds[preset], *spec[1:])
         append_rows(out, FIELDS, [row])
         print("  " + ", ".join(f"{k}={row[k]}" for k in ("preset", "n_targets", "n_grains", "grain_type", "pile_seed",

@@ -217,9 +217,6 @@ def test_save_video_of_a_pick(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="known gap (issue 4 open): picks are too rare to separate the policies. "
-                   "Measured at the fast preset on 6 seeds: 30 spiky targets, scripted 0.17 vs random 0.17 picked; "
-                   "30 non-spiky 0.33 vs 0.17; 10 non-spiky (10 seeds) 0.0 vs 0.7. The target pile needs calibrating")
 def test_scripted_beats_random_on_same_seeds():
     kw = dict(n_targets_range=(30, 30), target_type="spiky", preset="fast", pile_pool=2)
     from baselines.evaluate import evaluate

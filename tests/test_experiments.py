@@ -101,7 +101,7 @@ def test_picking_grid_quick_local_resumes(tmp_path):
     assert len(rows) == 4 and set(picking_grid.TASK_FIELDS + picking_grid.RESULT_FIELDS) <= set(rows[0])
     for r in rows:
         assert 0 <= int(r["picked"]) <= int(r["n_targets"])
-        assert float(r["picking_ratio"]) == pytest.approx(int(r["picked"]) / int(r["n_targets"]))
+        assert float(r["picking_ratio"]) == pytest.approx(int(r["picked"]) / int(r["n_targets"]), abs=1e-5)  # CSV: 5 decimals
     t = picking_grid.trends(rows)
     assert set(t) >= {"N_c", "N_g", "N_t"}
     # a second run with one more replica only runs the missing episodes and keeps the first ones

@@ -113,10 +113,12 @@ def test_grain_at_rest_stays():
     assert not h.warnings and not h.nan and np.abs(d.qvel).max() < 1e-2
 
 
-def test_strand_settles_without_exploding():
-    sc = build_scene(CFG, [], 1, "non-spiky")
+@pytest.mark.parametrize("curled", [False, True])
+def test_strand_settles_without_exploding(curled):
+    cfg = CFG if curled else CFG.replace(targets=dataclasses.replace(CFG.targets, curl_radius=0.0))
+    sc = build_scene(cfg, [], 1, "non-spiky")
     d = mujoco.MjData(sc.model)
-    d.qpos[:3] = [-0.05, 0.09, 0.04]  # straight strand 40 mm above the floor, beside the container
+    d.qpos[:3] = [-0.05, 0.09, 0.04]  # strand in its rest shape 40 mm above the floor, beside the container
     d.qpos[3] = 1
     for j in range(CFG.targets.n_links - 1):
         d.qpos[7 + 4 * j] = 1
@@ -128,8 +130,13 @@ def test_strand_settles_without_exploding():
     z = d.xpos[sc.target_bodies[0], 2]
     floor = -CFG.container.wall_thickness
     r = CFG.targets.thickness / 2
-    assert np.all(np.abs(z - (floor + r)) < 0.3e-3)  # lies on the floor, not through it
-    assert np.allclose(d.xpos[sc.target_bodies[0], 1], 0.09, atol=1e-3)  # no sideways drift
+    assert np.all(z > floor + r - 0.3e-3)  # nothing through the floor
+    if curled:  # a helix comes to rest on the floor, its lowest link touching it
+        assert abs(z.min() - (floor + r)) < 0.3e-3
+        assert np.ptp(z) > 0.005  # and keeps its curl (rest radius 10 mm)
+    else:
+        assert np.all(np.abs(z - (floor + r)) < 0.3e-3)  # lies on the floor, not through it
+        assert np.allclose(d.xpos[sc.target_bodies[0], 1], 0.09, atol=1e-3)  # no sideways drift
     assert np.abs(d.qvel).max() < 0.5
 
 
@@ -261,8 +268,9 @@ def test_cantilever_sag_converges_to_the_elastica_with_more_links():
         r = cantilever_sag(cfg.replace(targets=dataclasses.replace(cfg.targets, n_links=n)), "non-spiky")
         assert r.residual_speed < 1e-3  # static
         errs.append(r.relative_error)
-    # first order in the link length (measured 0.23, 0.10, 0.05)
-    assert errs[0] > errs[1] > errs[2] and errs[2] < 0.08, errs
+    # first order in the link length: the error halves when the links halve (measured at
+    # EI 2e-7: 0.23, 0.10, 0.05; at EI 2e-6: 0.34, 0.17, 0.087)
+    assert errs[0] / errs[1] > 1.7 and errs[1] / errs[2] > 1.7 and errs[2] < 0.1, errs
     with pytest.raises(ValueError, match="target type"):
         cantilever_sag(cfg, "curly")
 

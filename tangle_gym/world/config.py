@@ -114,18 +114,40 @@ class TargetConfig:
     thickness: float = 0.001
     n_links: int = 10
     density: float = 1000.0          # kg/m^3 (stems and damp yarn; the paper gives none)
-    bending_stiffness: float = 2e-7  # EI of the non-spiky (yarn) strands, N m^2
-    spiky_bending_stiffness: float = 6e-7  # EI of the spiky (stem) strands, N m^2
+    #: EI of the non-spiky (yarn) and spiky (stem) strands, N m^2.  Not measured (the paper gives
+    #: none): calibrated.  With 2e-7 the poured pile collapsed into a mat 2 to 9 mm thick that
+    #: grains rested on, and type-4 grains picked 0 to 2 of 50 targets; at 2e-6 (gravity bending
+    #: length (EI / (rho A g))^(1/3) = 64 mm, i.e. a 100 mm strand holds its curl) curled strands
+    #: make a nest about 20 mm deep that grains sink into (docs/performance.md, "calibration").
+    bending_stiffness: float = 2e-6
+    spiky_bending_stiffness: float = 2e-6
     damping_time: float = 0.01       # s
     armature: float = 1e-8           # kg m^2 per joint DOF: keeps the explicit springs stable at 1 ms
-    friction: float = 1.0
+    #: friction of strands on everything (MuJoCo takes the larger of two geoms' values).  Calibrated:
+    #: 1.0 locked the curled strands of a pile into one network (0, 14 or all 50 picked); 0.5 is
+    #: about yarn on steel
+    friction: float = 0.5
     #: spiky targets: one pair of spikes per `spike_every` links, each spike a capsule
-    spike_length: float = 0.006
+    #: spike length (m); 6 mm spikes on 2e-6 stems made a nest that held the grains against the
+    #: magnet (a third of the grains stayed behind, 0 to 2 targets picked): 4 mm
+    spike_length: float = 0.004
     #: spike diameter (m); as thick as the stem: thinner spikes (0.6 mm was tried) came within
     #: 5 % of passing through grains when the magnet pressed the cluster
     spike_thickness: float = 0.001
     spike_every: int = 1
     spike_angle_deg: float = 50.0    # angle between spike and stem axis
+    #: rest shape: cut yarn and herb stems are not straight.  Each strand's unstressed shape is
+    #: a helix of this radius (m) and pitch (m per turn), radius and pitch varied per strand by
+    #: +-``curl_spread`` (fraction) and handedness random; both fixed by the strand's index, so a
+    #: scene's physics does not depend on the pile seed.  0 gives straight strands.  Straight
+    #: strands poured as arcs settle into a flat mat thinner than a grain (50 strands cover less
+    #: than one layer of the 100 mm container), which grains cannot penetrate: picking ratios
+    #: near 0.01 at every preset (docs/performance.md).  Curled strands make a loose nest.
+    curl_radius: float = 0.010
+    curl_pitch: float = 0.030
+    #: spiky stems: a little wider curl, so that the spikes of one turn clear the next
+    spiky_curl_radius: float = 0.012
+    curl_spread: float = 0.25
 
     def __post_init__(self):
         _check_positive(self, "length", "thickness", "density", "bending_stiffness", "spiky_bending_stiffness",
@@ -134,10 +156,35 @@ class TargetConfig:
             raise ValueError(f"n_links must be an integer in [2, 100], got {self.n_links!r}")
         if self.spike_every < 1:
             raise ValueError("spike_every must be >= 1")
+        for n in ("curl_radius", "curl_pitch", "spiky_curl_radius"):
+            v = getattr(self, n)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"TargetConfig.{n} must be >= 0 and finite, got {v!r}")
+        if not (0 <= self.curl_spread < 1):
+            raise ValueError(f"curl_spread must be in [0, 1), got {self.curl_spread!r}")
 
     @property
     def link_length(self) -> float:
         return self.length / self.n_links
+
+    def rest_rotation(self, i: int, spiky: bool = False) -> np.ndarray:
+        """(4,) quaternion (w, x, y, z) from link j to link j+1 of strand ``i`` at rest.
+
+        A chain whose consecutive links all turn by the same rotation is a discrete
+        helix: with the link along x, the rotation vector is l (tau, 0, kappa), with
+        curvature kappa = a / (a^2 + b^2), torsion tau = b / (a^2 + b^2), a the helix
+        radius and b = pitch / (2 pi).  Identity when the curl radius is 0.
+        """
+        radius = self.spiky_curl_radius if spiky else self.curl_radius
+        if radius <= 0:
+            return np.array([1.0, 0.0, 0.0, 0.0])
+        rng = np.random.default_rng([0x7A6, int(i)])
+        a = radius * (1 + self.curl_spread * rng.uniform(-1, 1))
+        b = self.curl_pitch / (2 * np.pi) * (1 + self.curl_spread * rng.uniform(-1, 1)) * rng.choice([-1.0, 1.0])
+        kappa, tau = a / (a * a + b * b), b / (a * a + b * b)
+        w = self.link_length * np.array([tau, 0.0, kappa])
+        ang = np.linalg.norm(w)
+        return np.concatenate([[np.cos(ang / 2)], np.sin(ang / 2) * w / ang])
 
 
 #: Strongest magnet allowed, in grain weights.  Measured (fast preset, 30 targets,
@@ -158,15 +205,24 @@ class MagnetConfig:
     0), r its horizontal distance from the disk axis, and s(r) = 1 inside the
     disk radius, exp(-(r - R) / range) outside.  ``strength`` is the pull at
     contact in multiples of the grain's weight.  Off: no force at all.
+
+    The field of a disk magnet falls off over a length comparable to its radius,
+    so ``range`` is 50 mm (radius 45 mm).  Measured with 100 type-4 grains on 50
+    strands (fast preset): strength 8 and range 15 mm pulled only the top layer, which
+    shot up at 1.5 to 1.8 m/s and flung 2 to 9 grains out of the container, while
+    grains deep in the pile stayed; strength 4 and range 50 mm lifted 98 to 100 %
+    of them, none flung.
     """
 
     radius: float = 0.045
     thickness: float = 0.010
-    strength: float = 8.0
-    range: float = 0.015
+    strength: float = 4.0
+    range: float = 0.050
     approach_speed: float = 0.15     # m/s
     lift_speed: float = 0.40         # m/s
-    lift_height: float = 0.115       # m above the container rim at the end of the lift (> strand length)
+    #: m above the container rim at the end of the lift: a strand hanging by its tip from the
+    #: bottom of a 25 mm grain cluster clears the rim by 15 mm
+    lift_height: float = 0.140
     press_depth: float = 0.004       # m the face goes below the top grain: "full contact" presses the cluster
     start_clearance: float = 0.02    # m above the highest body when the approach starts
 
@@ -188,13 +244,17 @@ class ProtocolConfig:
     settle_time: float = 0.4
     drop_settle_time: float = 0.25   # after the last grain lands (counted from release)
     hold_time: float = 0.2
+    #: during the pour the strands relax from their placed arcs into their rest curl over
+    #: this time (s) (see ``protocol._curl_ramp``); at most ``pour_time``
+    curl_time: float = 0.4
     max_approach_time: float = 1.0
     #: solve the grains' free fall analytically (exact: no air drag, no contacts on the way);
     #: False simulates it step by step (the naive build)
     analytic_free_fall: bool = True
 
     def __post_init__(self):
-        for n in ("pour_time", "shake_time", "settle_time", "drop_settle_time", "hold_time", "max_approach_time"):
+        for n in ("pour_time", "shake_time", "settle_time", "drop_settle_time", "hold_time", "max_approach_time",
+                  "curl_time"):
             v = getattr(self, n)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"ProtocolConfig.{n} must be >= 0, got {v!r}")

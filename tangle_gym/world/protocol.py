@@ -152,7 +152,7 @@ def _arc_radii(cfg: WorldConfig) -> np.ndarray:
     L = cfg.targets.length
     r_in = cfg.container.diameter / 2
     r_max = r_in - max(0.006, cfg.targets.spike_length)
-    r_min = 1.08 * L / (2 * np.pi)
+    r_min = 1.2 * L / (2 * np.pi)  # with the jitter, no arc closes on itself
     if r_max < r_min:
         return np.array([r_max])
     n = int(np.floor((r_max - r_min) / 0.011)) + 1
@@ -162,10 +162,12 @@ def _arc_radii(cfg: WorldConfig) -> np.ndarray:
 def place_targets(scene: Scene, rng: np.random.Generator, z0: float = 0.004) -> np.ndarray:
     """Initial, non-overlapping target poses for pouring, vectorised.
 
-    Each strand starts as a horizontal circular arc (the chain's joints all
-    turn by l / R about the vertical), on concentric radii that fit the
-    container, with random radius jitter, start angle, sense, small random
-    out-of-plane waviness, and layers stacked upward.
+    Each strand starts as a horizontal circular arc (the chain's joints all turn by
+    l / R about the vertical), on concentric radii that fit the container, with random
+    radius jitter, start angle, sense, small random out-of-plane waviness, and layers
+    stacked upward.  A compact column keeps the pour's impacts slow.  Curled strands
+    (``TargetConfig.curl_radius > 0``) start bent away from their rest helix and spring
+    back towards it as they fall and settle, which lofts the pile into a loose nest.
 
     Returns:
         (n_target_qpos,) qpos prefix.
@@ -187,10 +189,12 @@ def place_targets(scene: Scene, rng: np.random.Generator, z0: float = 0.004) -> 
     psi = alpha + sense * np.pi / 2
     qroot = Rotation.from_euler("z", psi[:, None]).as_quat(scalar_first=True)
     theta = sense * 2 * np.arcsin(np.clip(l / (2 * R), -1, 1))  # chord turn angle
-    pitch = rng.normal(0, 0.02, (n, nl - 1))
+    pitch = rng.normal(0, 0.005, (n, nl - 1))
     # joint rotation: yaw theta, small pitch waviness
     rot = Rotation.from_euler("zy", np.stack([np.repeat(theta[:, None], nl - 1, 1), pitch], -1).reshape(-1, 2))
-    qj = rot.as_quat(scalar_first=True).reshape(n, nl - 1, 4)
+    # the links' frames already turn by the rest rotation: the joint holds the rest
+    qrest = Rotation.from_quat(scene.model.body_quat[scene.target_bodies[:, 1:].ravel()], scalar_first=True)
+    qj = (qrest.inv() * rot).as_quat(scalar_first=True).reshape(n, nl - 1, 4)
     q = np.concatenate([start, qroot, qj.reshape(n, -1)], axis=1)
     return q.ravel()
 
@@ -305,6 +309,35 @@ def _target_link_pos(scene: Scene, data) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- pile
+def _curl_ramp(scene: Scene, data, duration: float):
+    """A pour control that relaxes the strands from their placed arcs into their rest curl.
+
+    The ball joints' spring reference (``model.qpos_spring``) starts at the placed joint
+    rotations (no spring torque) and turns linearly (in rotation vector) to the rest
+    shape (identity) over ``duration`` seconds, updated every 5 ms.  Released at once, the
+    curl's stored energy threw strands out of the container at 6 m/s (measured).  The
+    model's reference is the rest shape again when the ramp ends.
+    """
+    m = scene.model
+    nl = scene.cfg.targets.n_links
+    if scene.n_targets == 0 or nl < 2 or duration <= 0:
+        return None
+    j = m.body_jntadr[scene.target_bodies[:, 1:].ravel()]
+    adr = m.jnt_qposadr[j][:, None] + np.arange(4)
+    rv0 = Rotation.from_quat(data.qpos[adr], scalar_first=True).as_rotvec()
+    state = {"k": -1}
+
+    def control(d, t):
+        k = int(t / 0.005)
+        if k == state["k"]:
+            return
+        state["k"] = k
+        a = max(1.0 - t / duration, 0.0)
+        m.qpos_spring[adr] = Rotation.from_rotvec(a * rv0).as_quat(scalar_first=True) if a > 0 else [1.0, 0.0, 0.0, 0.0]
+
+    return control
+
+
 def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> Pile:
     """Pour ``n_targets`` strands into the container, shake and let them settle.
 
@@ -324,7 +357,7 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
     mon = HealthMonitor(scene)
     rep = HealthReport()
     p = cfg.protocol
-    sim = _run(scene, data, mon, "pour", p.pour_time, rep)
+    sim = _run(scene, data, mon, "pour", p.pour_time, rep, control=_curl_ramp(scene, data, p.curl_time))
     A, f = p.shake_amplitude, p.shake_frequency
     sense = rng.choice([-1.0, 1.0])
     ci = scene.container_mocap

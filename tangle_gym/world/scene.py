@@ -201,8 +201,12 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = Fal
     parent = spec.worldbody
     bodies = []
     ang = np.deg2rad(tc.spike_angle_deg)
+    # the child's frame turns by the rest rotation: joint quaternion identity is the rest shape,
+    # which is also the ball joints' spring reference (qpos0); clamped (validation) strands are straight
+    q_rest = [1.0, 0.0, 0.0, 0.0] if clamped else tc.rest_rotation(i, spiky).tolist()
     for j in range(tc.n_links):
-        body = parent.add_body(name=f"t{i}_{j}", pos=[0, 0, 0] if j == 0 else [l, 0, 0])
+        body = parent.add_body(name=f"t{i}_{j}", pos=[0, 0, 0] if j == 0 else [l, 0, 0],
+                               quat=[1.0, 0.0, 0.0, 0.0] if j == 0 else q_rest)
         if j == 0:
             if not clamped:  # a clamped strand's root is welded to the world (validation scenes)
                 body.add_freejoint(name=f"t{i}_free")
