@@ -3,7 +3,7 @@
 Importing the package registers ``TanglePick-v0``, ``TangleBinPick-v0`` and
 ``TanglePickQuota-v0``.
 """
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from gymnasium.envs.registration import register, registry
 

@@ -82,14 +82,14 @@ def test_reward_equals_independently_recomputed_pick():
     _, r, term, trunc, info = env.step(env.unwrapped.encode_action(0.1, 4, 10))
     res = env.unwrapped._last
     rim = env.unwrapped.world.cfg.container.height
-    # recompute from the final state: every link origin above the rim + 5 mm
+    # recompute from the final state: every link centre above the rim + 5 mm
     import mujoco
 
     sc = env.unwrapped.world.scene(env.unwrapped._last_pile, env.unwrapped._last_params)
     d = mujoco.MjData(sc.model)
     d.qpos[:] = res.final_qpos
     mujoco.mj_kinematics(sc.model, d)
-    lowest = d.xpos[sc.target_bodies][..., 2].min(axis=1)
+    lowest = d.xipos[sc.target_bodies][..., 2].min(axis=1)
     assert r == float((lowest > rim + 0.005).sum()) == info["picked"]
     assert term and not trunc
     env.close()

@@ -200,7 +200,7 @@ class PickEnvBase(gym.Env):
             d = mujoco.MjData(sc.model)
             d.qpos[: sc.n_target_qpos] = pile.qpos
             mujoco.mj_kinematics(sc.model, d)
-            self._pile_links = d.xpos[sc.target_bodies].reshape(-1, 3).copy()
+            self._pile_links = d.xipos[sc.target_bodies].reshape(-1, 3).copy()
 
     def _pick(self, action):
         """Run one pick on the current pile. Returns (result, info)."""

@@ -187,9 +187,11 @@ class TargetConfig:
         return np.concatenate([[np.cos(ang / 2)], np.sin(ang / 2) * w / ang])
 
 
-#: Strongest magnet allowed, in grain weights.  Measured (fast preset, 30 targets,
-#: 50 type-4 grains): 50 stays healthy; 200 flings grains out of the world.
-MAX_MAGNET_STRENGTH = 50.0
+#: Strongest magnet allowed, in grain weights.  Measured (30 non-spiky targets, 50 type-4
+#: grains, range 50 mm): 20 stays healthy at fast and default (nothing escapes, penetration
+#: ratio <= 0.94); 50 flung a body out of the world in the hold.  (With the earlier 15 mm range,
+#: 50 was the limit and 200 flung grains out.)
+MAX_MAGNET_STRENGTH = 20.0
 
 
 @dataclass(frozen=True)

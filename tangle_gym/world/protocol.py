@@ -183,20 +183,50 @@ def place_targets(scene: Scene, rng: np.random.Generator, z0: float = 0.004) -> 
     R = radii[ring] + rng.uniform(-0.0015, 0.0015, n)
     alpha = rng.uniform(0, 2 * np.pi, n)
     sense = rng.choice([-1.0, 1.0], n)
-    spacing = 3.0 * cfg.targets.thickness + (0.001 if scene.target_type == "spiky" else 0.0)
+    spikes = 2 * cfg.targets.spike_length * np.sin(np.deg2rad(cfg.targets.spike_angle_deg)) if scene.target_type == "spiky" else 0.0
+    spacing = 3.0 * cfg.targets.thickness + spikes  # layers clear of each other, spikes included
     z = z0 + layer * spacing
     start = np.column_stack([R * np.cos(alpha), R * np.sin(alpha), z])
     psi = alpha + sense * np.pi / 2
-    qroot = Rotation.from_euler("z", psi[:, None]).as_quat(scalar_first=True)
     theta = sense * 2 * np.arcsin(np.clip(l / (2 * R), -1, 1))  # chord turn angle
     pitch = rng.normal(0, 0.005, (n, nl - 1))
-    # joint rotation: yaw theta, small pitch waviness
-    rot = Rotation.from_euler("zy", np.stack([np.repeat(theta[:, None], nl - 1, 1), pitch], -1).reshape(-1, 2))
-    # the links' frames already turn by the rest rotation: the joint holds the rest
-    qrest = Rotation.from_quat(scene.model.body_quat[scene.target_bodies[:, 1:].ravel()], scalar_first=True)
-    qj = (qrest.inv() * rot).as_quat(scalar_first=True).reshape(n, nl - 1, 4)
-    q = np.concatenate([start, qroot, qj.reshape(n, -1)], axis=1)
-    return q.ravel()
+    # link j's world orientation (x along the strand) and start point along the arc
+    turn = Rotation.from_euler("zy", np.stack([np.repeat(theta[:, None], nl - 1, 1), pitch], -1).reshape(-1, 2))
+    turn = [turn[k::nl - 1] for k in range(nl - 1)]
+    orient = [Rotation.from_euler("z", psi[:, None])]
+    for k in range(nl - 1):
+        orient.append(orient[-1] * turn[k])
+    starts = [start]
+    for k in range(nl - 1):
+        starts.append(starts[-1] + orient[k].apply([l, 0.0, 0.0]))
+    return _chain_qpos(scene, orient, starts)
+
+
+def _chain_qpos(scene: Scene, orient: list, starts: list) -> np.ndarray:
+    """The targets' qpos prefix that puts link j of every strand at world orientation
+    ``orient[j]`` (a Rotation of N_t) with its start at ``starts[j]`` ((N_t, 3)), whatever
+    link carries the free joint (see :func:`tangle_gym.world.scene.target_root`)."""
+    m = scene.model
+    nl = scene.cfg.targets.n_links
+    root = int(np.flatnonzero(m.jnt_type[m.body_jntadr[scene.target_bodies[0]]] == mujoco.mjtJoint.mjJNT_FREE)[0])
+    flip = Rotation.from_quat([0.0, 0.0, 1.0, 0.0], scalar_first=True)  # pi about z
+    # body frames: links towards the tip start at their start point, links towards the base are
+    # flipped (x towards the base)
+    body = [orient[j] if j >= root else orient[j] * flip for j in range(nl)]
+    q = np.zeros(scene.n_target_qpos)
+    tb = scene.target_bodies
+    adr = m.jnt_qposadr[m.body_jntadr[tb[:, root]]]
+    q[adr[:, None] + np.arange(3)] = starts[root]
+    q[adr[:, None] + 3 + np.arange(4)] = body[root].as_quat(scalar_first=True)
+    for j in range(nl):
+        if j == root:
+            continue
+        parent = j - 1 if j > root else j + 1
+        frame = Rotation.from_quat(m.body_quat[tb[:, j]], scalar_first=True)
+        qj = frame.inv() * body[parent].inv() * body[j]
+        a = m.jnt_qposadr[m.body_jntadr[tb[:, j]]]
+        q[a[:, None] + np.arange(4)] = qj.as_quat(scalar_first=True)
+    return q
 
 
 def _grain_extent(scene: Scene) -> np.ndarray:
@@ -305,7 +335,8 @@ def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float
 
 
 def _target_link_pos(scene: Scene, data) -> np.ndarray:
-    return data.xpos[scene.target_bodies].copy() if scene.n_targets else np.zeros((0, 0, 3))
+    """(N_t, n_links, 3) link centres (centres of mass) in link order (m)."""
+    return data.xipos[scene.target_bodies].copy() if scene.n_targets else np.zeros((0, 0, 3))
 
 
 # ----------------------------------------------------------------------------- pile
@@ -322,7 +353,8 @@ def _curl_ramp(scene: Scene, data, duration: float):
     nl = scene.cfg.targets.n_links
     if scene.n_targets == 0 or nl < 2 or duration <= 0:
         return None
-    j = m.body_jntadr[scene.target_bodies[:, 1:].ravel()]
+    j = m.body_jntadr[scene.target_bodies.ravel()]
+    j = j[m.jnt_type[j] == mujoco.mjtJoint.mjJNT_BALL]
     adr = m.jnt_qposadr[j][:, None] + np.arange(4)
     rv0 = Rotation.from_quat(data.qpos[adr], scalar_first=True).as_rotvec()
     state = {"k": -1}
@@ -357,7 +389,15 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
     mon = HealthMonitor(scene)
     rep = HealthReport()
     p = cfg.protocol
-    sim = _run(scene, data, mon, "pour", p.pour_time, rep, control=_curl_ramp(scene, data, p.curl_time))
+    m = scene.model
+    free = m.jnt_type[m.body_jntadr[scene.target_bodies.ravel()]] == mujoco.mjtJoint.mjJNT_FREE
+    lin = m.jnt_dofadr[m.body_jntadr[scene.target_bodies.ravel()[free]]][:, None] + np.arange(3)
+
+    def falling(d):  # impact sub-steps while strands land (as for the grains' drop)
+        return float(np.abs(d.qvel[lin]).max()) > cfg.solver.impact_speed
+
+    sim = _run(scene, data, mon, "pour", p.pour_time, rep, control=_curl_ramp(scene, data, p.curl_time),
+               fine_while=falling)
     A, f = p.shake_amplitude, p.shake_frequency
     sense = rng.choice([-1.0, 1.0])
     ci = scene.container_mocap
@@ -374,19 +414,19 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
     sim += _run(scene, data, mon, "settle", p.settle_time, rep)
     # after mj_step, xpos belongs to the state before the last integration: recompute it for the stored qpos
     mujoco.mj_kinematics(scene.model, data)
-    z = data.xpos[scene.target_bodies][..., 2]
+    z = data.xipos[scene.target_bodies][..., 2]
     return Pile(int(n_targets), target_type, int(seed), data.qpos[: scene.n_target_qpos].copy(), float(z.max()),
                 float(z.mean()), rep, sim, time.perf_counter() - t0, cfg.key("pile", n_targets, target_type, seed))
 
 
 # ----------------------------------------------------------------------------- pick
 def picked_targets(link_pos: np.ndarray, rim_height: float, clearance: float = _PICK_CLEARANCE) -> np.ndarray:
-    """The pick rule: a target is picked when *every* one of its link origins (joint ends) is
-    more than ``clearance`` above the container rim at the end of the hold
-    (lifted clear of the pile and of the container).
+    """The pick rule: a target is picked when *every* one of its link centres (centres of
+    mass, ``data.xipos``) is more than ``clearance`` above the container rim at the end of
+    the hold (lifted clear of the pile and of the container).
 
     Args:
-        link_pos: (N_t, n_links, 3) link origins (m), e.g. ``data.xpos`` of the target bodies.
+        link_pos: (N_t, n_links, 3) link centres (m), e.g. ``data.xipos`` of the target bodies.
         rim_height: container rim height (m).
 
     Returns:

@@ -31,7 +31,7 @@ import numpy as np
 from ..geometry import GrainSpec
 from .config import WorldConfig
 
-__all__ = ["TARGET_TYPES", "Scene", "build_scene", "hourglass"]
+__all__ = ["TARGET_TYPES", "Scene", "build_scene", "hourglass", "target_root"]
 
 TARGET_TYPES = ("non-spiky", "spiky")
 
@@ -64,7 +64,8 @@ class Scene:
         grain_qadr: (N_g,) qpos address of each grain's free joint.
         grain_dadr: (N_g,) qvel address of each grain's free joint.
         grain_local_vertices: list of (V_i, 3) centre-line vertices in the grain body frame.
-        target_bodies: (N_t, n_links) body ids, link 0 is the strand's root.
+        target_bodies: (N_t, n_links) body ids in link order, link 0 at the strand's base
+            (the free joint is on link :func:`target_root`).
         n_target_qpos: length of the targets' qpos prefix.
         n_target_qvel: length of the targets' qvel prefix.
         magnet_mocap: mocap index of the magnet carrier (-1 if absent).
@@ -193,21 +194,48 @@ def hourglass(d_c: float, d_h: float, h_upper: float, h_lower: float, funnel_len
     return add
 
 
+def target_root(cfg: WorldConfig, clamped: bool = False) -> int:
+    """Index of the link that carries a strand's free joint: the middle one.
+
+    Rooting the chain in the middle halves the depth of the kinematic tree (two
+    branches of about n_links / 2), which shortens the rows of J M^-1 J' and the
+    factorisation of M: the same mechanical system, cheaper per step.  A clamped
+    (validation) strand is rooted at its clamped end, link 0.
+    """
+    return 0 if clamped else cfg.targets.n_links // 2
+
+
 def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = False):
+    """One strand: ``n_links`` capsule links, link 0 at its base.  Returns the bodies in link order.
+
+    The root link (:func:`target_root`) holds the free joint; links towards the tip are
+    children with their frame at their start (x along the strand), links towards the
+    base are children with their frame at their end, turned by pi about z (x pointing
+    back towards the base).  Each joint's frame turns by the rest rotation (forward:
+    q, backward: Rz(pi) q^-1 Rz(pi)), so that joint quaternion identity is the rest shape,
+    which is also the ball joints' spring reference (qpos0).  Clamped strands are straight.
+    """
     tc = cfg.targets
     l = tc.link_length
     r = tc.thickness / 2
     k_bend = (tc.spiky_bending_stiffness if spiky else tc.bending_stiffness) / l
-    parent = spec.worldbody
-    bodies = []
     ang = np.deg2rad(tc.spike_angle_deg)
-    # the child's frame turns by the rest rotation: joint quaternion identity is the rest shape,
-    # which is also the ball joints' spring reference (qpos0); clamped (validation) strands are straight
-    q_rest = [1.0, 0.0, 0.0, 0.0] if clamped else tc.rest_rotation(i, spiky).tolist()
-    for j in range(tc.n_links):
-        body = parent.add_body(name=f"t{i}_{j}", pos=[0, 0, 0] if j == 0 else [l, 0, 0],
-                               quat=[1.0, 0.0, 0.0, 0.0] if j == 0 else q_rest)
-        if j == 0:
+    q = np.array([1.0, 0.0, 0.0, 0.0]) if clamped else tc.rest_rotation(i, spiky)
+    q_inv = q * [1, -1, -1, -1]
+    rz = np.array([0.0, 0.0, 0.0, 1.0])  # pi about z
+
+    def mul(a, b):
+        out = np.empty(4)
+        mujoco.mju_mulQuat(out, np.asarray(a, float), np.asarray(b, float))
+        return out
+
+    q_back = mul(mul(rz, q_inv), rz)
+    root = target_root(cfg, clamped)
+    bodies = [None] * tc.n_links
+
+    def add(parent, j, pos, quat, backward):
+        body = parent.add_body(name=f"t{i}_{j}", pos=list(pos), quat=list(quat))
+        if j == root:
             if not clamped:  # a clamped strand's root is welded to the world (validation scenes)
                 body.add_freejoint(name=f"t{i}_free")
         else:
@@ -219,18 +247,29 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = Fal
                           density=tc.density, rgba=[0.2, 0.65, 0.25, 1] if spiky else [0.85, 0.75, 0.45, 1])
         _set_contact(g, TARGET, cfg, tc.friction)
         if spiky and j % tc.spike_every == 0:
-            # one spike each side, alternating around the stem
+            # one spike each side, alternating around the stem, pointing towards the tip
             phi = np.pi / 2 * (j % 4)
+            flip = -1.0 if backward else 1.0  # a backward frame has x and y reversed
             for side in (+1, -1):
-                d = np.array([np.cos(ang), side * np.sin(ang) * np.cos(phi), side * np.sin(ang) * np.sin(phi)])
+                d = np.array([flip * np.cos(ang), flip * side * np.sin(ang) * np.cos(phi),
+                              side * np.sin(ang) * np.sin(phi)])
                 p0 = np.array([l / 2, 0, 0])
                 sg = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                                    fromto=np.concatenate([p0, p0 + tc.spike_length * d]).tolist(),
                                    size=[tc.spike_thickness / 2, 0, 0], density=tc.density,
                                    rgba=[0.25, 0.55, 0.2, 1])
                 _set_contact(sg, TARGET, cfg, tc.friction)
-        bodies.append(body)
-        parent = body
+        bodies[j] = body
+        return body
+
+    parent = add(spec.worldbody, root, [0, 0, 0], [1, 0, 0, 0], False)
+    top = parent
+    for j in range(root + 1, tc.n_links):
+        parent = add(parent, j, [l, 0, 0], q, False)
+    parent = top
+    for j in range(root - 1, -1, -1):
+        parent = add(parent, j, [0, 0, 0] if j == root - 1 else [l, 0, 0],
+                     mul(q_inv, rz) if j == root - 1 else q_back, True)
     return bodies
 
 
