@@ -113,6 +113,49 @@ def test_grain_at_rest_stays():
     assert not h.warnings and not h.nan and np.abs(d.qvel).max() < 1e-2
 
 
+@pytest.mark.parametrize("target_type", ["non-spiky", "spiky"])
+def test_strand_rooted_at_middle_or_base_is_the_same_mechanics(target_type):
+    """Rooting the chain at its middle link (the speed-up) changes the coordinates, not the system:
+    the same placed strand has the same geometry, the same spring torques and, falling freely while
+    it springs towards its rest curl, the same motion (to integration error: compared at 10 us)."""
+    from tangle_gym.world.protocol import _target_link_pos, place_targets
+
+    out = []
+    for root in ("middle", "base"):
+        cfg = CFG.replace(targets=dataclasses.replace(CFG.targets, root=root))
+        sc = build_scene(cfg, [], 1, target_type)
+        m = sc.model
+        m.opt.timestep = 1e-5
+        d = mujoco.MjData(m)
+        d.qpos[: sc.n_target_qpos] = place_targets(sc, np.random.default_rng(7), z0=0.2)  # in the air
+        mujoco.mj_forward(m, d)
+        # geoms and joint spring torques in link order (the bodies' order differs between layouts)
+        tb = sc.target_bodies[0]
+        g = np.concatenate([np.flatnonzero(m.geom_bodyid == b) for b in tb])
+        ball = [b for b in tb if m.jnt_type[m.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_BALL]
+        torque = sorted(np.linalg.norm(d.qfrc_spring[m.jnt_dofadr[m.body_jntadr[b]] + np.arange(3)]) for b in ball)
+        first = (d.geom_xpos[g].copy(), d.geom_xmat[g].copy(), np.array(torque))
+        mass = m.body_mass[tb]
+        com0 = mass @ d.xipos[tb] / mass.sum()
+        for _ in range(20):  # 20 ms of falling and springing towards the rest curl, no contact
+            mujoco.mj_step(m, d, nstep=100)
+            assert d.ncon == 0
+        mujoco.mj_kinematics(m, d)
+        com = mass @ d.xipos[tb] / mass.sum()
+        # internal forces do not move the centre of mass: free fall
+        np.testing.assert_allclose(com0 - com, [0, 0, 0.5 * 9.81 * 0.02 ** 2], atol=5e-5)
+        out.append((first, _target_link_pos(sc, d), sc.target_bodies))
+    (geo_m, links_m, tb_m), (geo_b, links_b, tb_b) = out
+    assert tb_m.shape == tb_b.shape
+    np.testing.assert_allclose(geo_m[0], geo_b[0], atol=1e-9)
+    # capsule axes agree up to direction (a base-side link's frame is turned by pi about z); spike
+    # centres (spiky) and the spring torques pin the roll about the axis
+    zm, zb = geo_m[1].reshape(-1, 3, 3)[:, :, 2], geo_b[1].reshape(-1, 3, 3)[:, :, 2]
+    np.testing.assert_allclose(np.abs((zm * zb).sum(axis=1)), 1.0, atol=1e-9)
+    np.testing.assert_allclose(geo_m[2], geo_b[2], rtol=1e-6)
+    np.testing.assert_allclose(links_m, links_b, atol=2e-4)  # measured 0.04 mm apart at 10 us, 4 mm at 1 ms
+
+
 @pytest.mark.parametrize("curled", [False, True])
 def test_strand_settles_without_exploding(curled):
     cfg = CFG if curled else CFG.replace(targets=dataclasses.replace(CFG.targets, curl_radius=0.0))

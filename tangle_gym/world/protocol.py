@@ -209,7 +209,7 @@ def _chain_qpos(scene: Scene, orient: list, starts: list) -> np.ndarray:
     m = scene.model
     nl = scene.cfg.targets.n_links
     root = int(np.flatnonzero(m.jnt_type[m.body_jntadr[scene.target_bodies[0]]] == mujoco.mjtJoint.mjJNT_FREE)[0])
-    flip = Rotation.from_quat([0.0, 0.0, 1.0, 0.0], scalar_first=True)  # pi about z
+    flip = Rotation.from_quat([0.0, 0.0, 0.0, 1.0], scalar_first=True)  # pi about z, as in scene._add_target
     # body frames: links towards the tip start at their start point, links towards the base are
     # flipped (x towards the base)
     body = [orient[j] if j >= root else orient[j] * flip for j in range(nl)]

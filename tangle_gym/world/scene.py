@@ -195,14 +195,15 @@ def hourglass(d_c: float, d_h: float, h_upper: float, h_lower: float, funnel_len
 
 
 def target_root(cfg: WorldConfig, clamped: bool = False) -> int:
-    """Index of the link that carries a strand's free joint: the middle one.
+    """Index of the link that carries a strand's free joint: the middle one
+    (``TargetConfig.root == "middle"``) or link 0 (``"base"``).
 
     Rooting the chain in the middle halves the depth of the kinematic tree (two
     branches of about n_links / 2), which shortens the rows of J M^-1 J' and the
     factorisation of M: the same mechanical system, cheaper per step.  A clamped
     (validation) strand is rooted at its clamped end, link 0.
     """
-    return 0 if clamped else cfg.targets.n_links // 2
+    return 0 if clamped or cfg.targets.root == "base" else cfg.targets.n_links // 2
 
 
 def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = False):
