@@ -232,10 +232,15 @@ class MagnetConfig:
     #: bottom of a 25 mm grain cluster clears the rim by 15 mm
     lift_height: float = 0.140
     press_depth: float = 0.004       # m the face goes below the top grain: "full contact" presses the cluster
+    #: m: the approach also stops (and holds its height) as soon as anything under the disk is
+    #: pressed into it deeper than this: a kinematic disk would otherwise push into whatever it
+    #: meets (8.5 mm into a strand trapped under it, measured)
+    stop_penetration: float = 0.001
     start_clearance: float = 0.02    # m above the highest body when the approach starts
 
     def __post_init__(self):
-        _check_positive(self, "radius", "thickness", "range", "approach_speed", "lift_speed", "lift_height")
+        _check_positive(self, "radius", "thickness", "range", "approach_speed", "lift_speed", "lift_height",
+                        "stop_penetration")
         if not (np.isfinite(self.strength) and 0 <= self.strength <= MAX_MAGNET_STRENGTH):
             raise ValueError(f"magnet strength must be in [0, {MAX_MAGNET_STRENGTH}] grain weights, got {self.strength!r}")
 

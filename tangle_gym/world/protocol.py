@@ -537,9 +537,17 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
         return max(float(tops[under].max()) - mc.press_depth, floor_stop)
 
     z_stop = stop_height(data)
-    z_start = z_stop + mc.start_clearance
+    # start above everything under the disk (a strand sticking up above the grains included)
+    mujoco.mj_kinematics(m, data)
+    links = data.xipos[scene.target_bodies].reshape(-1, 3) if scene.n_targets else np.zeros((0, 3))
+    reach = mc.radius + cfg.targets.link_length / 2
+    under = links[np.hypot(links[:, 0], links[:, 1]) < reach, 2]
+    tops = _grain_tops(scene, data)
+    highest = max([z_stop] + ([float(under.max()) + cfg.targets.link_length / 2] if under.size else [])
+                  + ([float(tops.max())] if tops.size else []))
+    z_start = highest + mc.start_clearance
     data.mocap_pos[mi] = [0, 0, z_start]
-    state = {"on": False}
+    state = {"on": False, "hold": None}
     t_to_contact = (z_start - z_stop) / mc.approach_speed
     # energise during the approach when the delay is negative
     t_energise = t_to_contact + params.energise_delay
@@ -551,8 +559,27 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
         else:
             d.xfrc_applied[scene.grain_body, 2] = 0.0
 
+    mg = scene.magnet_geom
+
+    def pressed(d) -> float:
+        """Deepest penetration (m) of any body into the disk (last step's contacts)."""
+        n = d.ncon
+        if not n:
+            return 0.0
+        c = d.contact
+        sel = (c.geom1[:n] == mg) | (c.geom2[:n] == mg)
+        return float(-c.dist[:n][sel].min()) if sel.any() else 0.0
+
     def approach(d, t):
         z = max(z_start - mc.approach_speed * t, z_stop)
+        # full contact: the press depth below the top grain, or earlier where something under the disk
+        # is pressed into it deeper than stop_penetration (a mocap disk is infinitely strong: it
+        # pushed a trapped strand 8.5 mm into itself before this stop; a force limit could not
+        # catch it, a light strand's soft contact pushing back with almost nothing)
+        if state["hold"] is None and pressed(d) > mc.stop_penetration:
+            state["hold"] = float(d.mocap_pos[mi, 2])
+        if state["hold"] is not None:
+            z = max(z, state["hold"])
         d.mocap_pos[mi, 2] = z
         if not state["on"] and t >= t_energise:
             state["on"] = True
