@@ -1,7 +1,7 @@
 """Where a simulation step's time goes, per pick phase, from MuJoCo's own timers.
 
 Run: python benchmarks/step_profile.py [--preset default] [--target-type non-spiky] [--nt 50] [--ng 50]
-                                       [--steps 50] [--options]
+                                       [--steps 50] [--options] [--root middle|base]
 
 Runs one pick with an observer that saves the state in the middle of each phase, then steps
 ``--steps`` steps from each saved state and prints ms per step, contacts, constraint rows and
@@ -11,6 +11,7 @@ one at a time (iterations, cone, islands, warm start, integrator) from the appro
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections import Counter
@@ -18,7 +19,7 @@ from collections import Counter
 import mujoco
 
 from tangle_gym.geometry import GrainSpec
-from tangle_gym.world import PickParams, World
+from tangle_gym.world import PickParams, World, default_config
 
 T = mujoco.mjtTimer
 
@@ -45,8 +46,13 @@ def main(argv=None):
     ap.add_argument("--ng", type=int, default=50)
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--options", action="store_true")
+    ap.add_argument("--root", choices=("middle", "base"), default=None,
+                    help="which strand link carries the free joint (default: the preset's)")
     a = ap.parse_args(argv)
-    w = World(a.preset)
+    cfg = default_config(a.preset)
+    if a.root:
+        cfg = cfg.replace(targets=dataclasses.replace(cfg.targets, root=a.root))
+    w = World(cfg)
     pile = w.pile(0, a.target_type, a.nt)
     params = PickParams(GrainSpec(4), grain_count=a.ng)
     frames = {}
@@ -64,8 +70,8 @@ def main(argv=None):
         return "grain" if g in grains else "target" if g in targets else "magnet" if g == scene.magnet_geom else "static"
 
     print(f"command: python benchmarks/step_profile.py {' '.join(sys.argv[1:] if argv is None else argv)}")
-    print(f"{a.preset}: {a.nt} {a.target_type} targets, {a.ng} type-4 grains; bodies {m.nbody}, geoms {m.ngeom}, "
-          f"dofs {m.nv}")
+    print(f"{a.preset}: {a.nt} {a.target_type} targets, {a.ng} type-4 grains, strands rooted at their "
+          f"{cfg.targets.root}; bodies {m.nbody}, geoms {m.ngeom}, dofs {m.nv}")
     print(f"{'phase':>9} {'ms/step':>8} {'contacts':>8} {'rows':>6} {'collision':>9} {'projection':>10} {'solver':>7}")
     for phase in ("drop", "approach", "lift", "hold"):
         st = frames[phase][len(frames[phase]) // 2]
