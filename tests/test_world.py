@@ -331,3 +331,28 @@ def test_settled_pile_does_not_gain_energy():
         for seed in (0, 1):
             out = settling_energy_gain(w.cfg, w.pile(seed, "spiky", 8), duration=0.2)
             assert out["gain_lift"] < bound, (preset, seed, out)
+
+
+def test_approach_stops_where_the_disk_presses_into_something():
+    """A disk told to press 40 mm into the cluster holds its height once anything under it is pressed
+    in deeper than ``stop_penetration``; with the stop disabled it pushes on into the pile
+    (measured: 0.9 mm deepest with the stop, 2.1 mm and ``penetration_exceeded`` without)."""
+    deepest = {}
+    for stop in (0.001, 1.0):
+        cfg = CFG.replace(magnet=dataclasses.replace(CFG.magnet, press_depth=0.04, stop_penetration=stop))
+        w = World(cfg)
+        pile = w.pile(0, "non-spiky", 8)
+        worst = [0.0]
+
+        def obs(phase, scene, d):
+            if phase != "approach" or not d.ncon:
+                return
+            c, n = d.contact, d.ncon
+            sel = (c.geom1[:n] == scene.magnet_geom) | (c.geom2[:n] == scene.magnet_geom)
+            if sel.any():
+                worst[0] = max(worst[0], float(-c.dist[:n][sel].min()))
+
+        w.pick(pile, PickParams(GrainSpec(4), grain_count=50), seed=0, observer=obs)
+        deepest[stop] = worst[0]
+    assert deepest[0.001] < 1.5e-3, deepest  # the threshold plus a step or two of descent (0.15 mm each)
+    assert deepest[1.0] > 1.5e-3, deepest

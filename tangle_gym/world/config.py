@@ -341,7 +341,8 @@ def _naive() -> WorldConfig:
     # The benchmarks' baseline: the same scene built without the speed work: every geom
     # collides with every other, strands rooted at their base (plain chains), MuJoCo's
     # default solver settings (100 iterations, pyramidal cone) except what stability needs
-    # (PGS, implicitfast, 1 ms, stiff contacts), the free fall simulated.  Not for use: it is what we measure against.
+    # (PGS, implicitfast, 1 ms, stiff contacts), the free fall simulated.  Not for use: it is
+    # what we measure against.
     return WorldConfig(
         preset="naive",
         solver=SolverConfig(iterations=100, cone="pyramidal", contact_filter=False, impact_substeps=1),

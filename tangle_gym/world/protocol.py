@@ -183,7 +183,8 @@ def place_targets(scene: Scene, rng: np.random.Generator, z0: float = 0.004) -> 
     R = radii[ring] + rng.uniform(-0.0015, 0.0015, n)
     alpha = rng.uniform(0, 2 * np.pi, n)
     sense = rng.choice([-1.0, 1.0], n)
-    spikes = 2 * cfg.targets.spike_length * np.sin(np.deg2rad(cfg.targets.spike_angle_deg)) if scene.target_type == "spiky" else 0.0
+    spiky = scene.target_type == "spiky"
+    spikes = 2 * cfg.targets.spike_length * np.sin(np.deg2rad(cfg.targets.spike_angle_deg)) if spiky else 0.0
     spacing = 3.0 * cfg.targets.thickness + spikes  # layers clear of each other, spikes included
     z = z0 + layer * spacing
     start = np.column_stack([R * np.cos(alpha), R * np.sin(alpha), z])
