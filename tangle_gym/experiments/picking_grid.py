@@ -27,21 +27,27 @@ import numpy as np
 from scipy import stats
 
 from ..geometry import GrainSpec
-from ..world import PickParams, World
+from ..world import PickParams, World, default_config
 from .fitting import pyplot
 from .runner import run_tasks
 
-TASK_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", "seed", "preset"]
+#: config_key: a hash of the preset's physical constants (and the package version), so that a resumed
+#: run never reuses replicas made with other physics
+TASK_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", "seed", "preset", "config_key"]
 RESULT_FIELDS = ["picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s"]
 _WORLDS: dict = {}
 
 
-def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset, cache_dir=None) -> dict:
+def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset, config_key=None,
+            cache_dir=None) -> dict:
     """One pick; worlds (and their pile caches) are kept per worker process."""
     key = (preset, cache_dir)
     if key not in _WORLDS:
         _WORLDS[key] = World(preset, cache_dir=cache_dir)
     w = _WORLDS[key]
+    if config_key is not None and config_key != w.cfg.key():
+        raise RuntimeError(f"replica planned for config {config_key}, but this worker's {preset!r} is {w.cfg.key()}: "
+                           "the workers run another version of tangle-gym")
     pile = w.pile(int(seed), target_type, int(n_targets))
     r = w.pick(pile, PickParams(GrainSpec(int(grain_type), material="steel"), grain_count=int(n_grains),
                                 drop_height=0.1, energise_delay=0.0, dwell=0.1), seed=int(seed))
@@ -56,7 +62,9 @@ def plan(a) -> list[dict]:
     else:
         types, nts, ngs, reps = [0, 1, 2, 3, 4], [50, 100, 150, 200], [50, 100, 150, 200], a.replicas
     types, nts, ngs = a.types or types, a.n_targets or nts, a.n_grains or ngs
-    return [dict(grain_type=c, target_type=tt, n_targets=nt, n_grains=ng, replica=k, seed=a.seed + k, preset=a.preset)
+    ck = default_config(a.preset).key()
+    return [dict(grain_type=c, target_type=tt, n_targets=nt, n_grains=ng, replica=k, seed=a.seed + k, preset=a.preset,
+                 config_key=ck)
             for tt in a.target_types for nt in nts for ng in ngs for c in types for k in range(reps)]
 
 
