@@ -136,8 +136,9 @@ class TargetConfig:
     spike_thickness: float = 0.001
     spike_every: int = 1
     #: which link carries a strand's free joint: "middle" halves the depth of the kinematic tree
-    #: (the same mechanics; J M^-1 J' 45 % cheaper, a step 20 to 25 % cheaper at 50 spiky
-    #: strands, measured); "base" is the plain chain a naive build would make
+    #: (the same mechanics; at 50 spiky strands J M^-1 J' 15 to 45 % cheaper, a lift or hold step
+    #: about 20 % cheaper, drop and approach within noise, measured); "base" is the plain chain a
+    #: naive build would make
     root: str = "middle"
     spike_angle_deg: float = 50.0    # angle between spike and stem axis
     #: rest shape: cut yarn and herb stems are not straight.  Each strand's unstressed shape is

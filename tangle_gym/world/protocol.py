@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 from ..geometry import GrainSpec
 from .config import MAX_MAGNET_STRENGTH, WorldConfig
 from .health import HealthMonitor, HealthReport
-from .scene import TARGET_TYPES, Scene, build_scene
+from .scene import TARGET_TYPES, Scene, build_scene, target_root
 
 __all__ = ["Pile", "PickParams", "PickResult", "make_pile", "pick", "picked_targets", "remaining_pile", "place_targets",
            "grain_polylines", "pick_scene", "DROP_HEIGHT_RANGE", "ENERGISE_DELAY_RANGE", "DWELL_RANGE",
@@ -209,7 +209,7 @@ def _chain_qpos(scene: Scene, orient: list, starts: list) -> np.ndarray:
     link carries the free joint (see :func:`tangle_gym.world.scene.target_root`)."""
     m = scene.model
     nl = scene.cfg.targets.n_links
-    root = int(np.flatnonzero(m.jnt_type[m.body_jntadr[scene.target_bodies[0]]] == mujoco.mjtJoint.mjJNT_FREE)[0])
+    root = target_root(scene.cfg)
     flip = Rotation.from_quat([0.0, 0.0, 0.0, 1.0], scalar_first=True)  # pi about z, as in scene._add_target
     # body frames: links towards the tip start at their start point, links towards the base are
     # flipped (x towards the base)
@@ -351,12 +351,10 @@ def _curl_ramp(scene: Scene, data, duration: float):
     model's reference is the rest shape again when the ramp ends.
     """
     m = scene.model
-    nl = scene.cfg.targets.n_links
-    if scene.n_targets == 0 or nl < 2 or duration <= 0:
+    if scene.n_targets == 0 or duration <= 0:
         return None
-    j = m.body_jntadr[scene.target_bodies.ravel()]
-    j = j[m.jnt_type[j] == mujoco.mjtJoint.mjJNT_BALL]
-    adr = m.jnt_qposadr[j][:, None] + np.arange(4)
+    ball = np.delete(scene.target_bodies, target_root(scene.cfg), axis=1).ravel()  # every link but the root
+    adr = m.jnt_qposadr[m.body_jntadr[ball]][:, None] + np.arange(4)
     rv0 = Rotation.from_quat(data.qpos[adr], scalar_first=True).as_rotvec()
     state = {"k": -1}
 
@@ -391,8 +389,7 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
     rep = HealthReport()
     p = cfg.protocol
     m = scene.model
-    free = m.jnt_type[m.body_jntadr[scene.target_bodies.ravel()]] == mujoco.mjtJoint.mjJNT_FREE
-    lin = m.jnt_dofadr[m.body_jntadr[scene.target_bodies.ravel()[free]]][:, None] + np.arange(3)
+    lin = m.jnt_dofadr[m.body_jntadr[scene.target_bodies[:, target_root(cfg)]]][:, None] + np.arange(3)
 
     def falling(d):  # impact sub-steps while strands land (as for the grains' drop)
         return float(np.abs(d.qvel[lin]).max()) > cfg.solver.impact_speed
@@ -544,8 +541,11 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     reach = mc.radius + cfg.targets.link_length / 2
     under = links[np.hypot(links[:, 0], links[:, 1]) < reach, 2]
     tops = _grain_tops(scene, data)
-    highest = max([z_stop] + ([float(under.max()) + cfg.targets.link_length / 2] if under.size else [])
-                  + ([float(tops.max())] if tops.size else []))
+    highest = z_stop
+    if under.size:
+        highest = max(highest, float(under.max()) + cfg.targets.link_length / 2)
+    if tops.size:
+        highest = max(highest, float(tops.max()))
     z_start = highest + mc.start_clearance
     data.mocap_pos[mi] = [0, 0, z_start]
     state = {"on": False, "hold": None}
