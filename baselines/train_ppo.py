@@ -3,7 +3,12 @@
     python -m baselines.train_ppo --env-id TanglePick-v0 --total-timesteps 2000 --n-envs 2 --out runs/ppo
 
 Uses the `fast` preset and cached piles; evaluates against the scripted picker on fixed seeds
-every ``eval_every`` timesteps; saves checkpoints and the final model (``<out>/model.zip``).
+every ``eval_every`` timesteps; saves checkpoints, the final model (``<out>/model.zip``), the
+evaluation history (``eval.json``), the wall time (``train.json``) and the learning curve
+(``learning_curve.png``: training episode returns from the Monitor logs, their moving mean,
+the deterministic evaluations, and the scripted picker on the same evaluation seeds).
+
+    python -m baselines.train_ppo --plot-only --out runs/ppo    # redraw the curve of a run
 """
 from __future__ import annotations
 
@@ -27,6 +32,7 @@ class Args:
     n_steps: int = 64          # per env per rollout
     batch_size: int = 64
     learning_rate: float = 3e-4
+    n_epochs: int = 10         # PPO passes over each rollout
     seed: int = 0
     eval_every: int = 500      # timesteps; 0 disables
     eval_episodes: int = 5
@@ -34,6 +40,7 @@ class Args:
     progress_bar: bool = False
     tensorboard: bool = False
     vec: str = "subproc"       # or "dummy"
+    plot_only: bool = False    # only redraw <out>/learning_curve.png from a finished run
 
 
 def parse() -> Args:
@@ -71,7 +78,10 @@ def train(args: Args):
 
     # 2. vectorised envs with Monitor
     vec_cls = SubprocVecEnv if args.vec == "subproc" and args.n_envs > 1 else DummyVecEnv
-    envs = make_vec_env(args.env_id, n_envs=args.n_envs, seed=args.seed, env_kwargs=args.env_kwargs,
+    # "tangle_gym:<id>" makes each worker import tangle_gym (registering the ids) before gym.make:
+    # SubprocVecEnv starts its workers by forkserver, which does not inherit our registrations
+    vec_id = args.env_id if ":" in args.env_id else f"tangle_gym:{args.env_id}"
+    envs = make_vec_env(vec_id, n_envs=args.n_envs, seed=args.seed, env_kwargs=args.env_kwargs,
                         vec_env_cls=vec_cls, monitor_dir=str(out / "monitor"))
 
     # 3. the scripted picker's score on the fixed evaluation seeds, once
@@ -83,6 +93,11 @@ def train(args: Args):
         history.append({"timesteps": 0, "policy": "scripted", **scripted["summary"]["return"]})
 
     class EvalAgainstScripted(BaseCallback):
+        def _on_training_start(self) -> None:  # the untrained policy: the curve's first point
+            if args.eval_every:
+                r = evaluate(args.env_id, self.model, args.eval_episodes, eval_seeds, args.env_kwargs)
+                history.append({"timesteps": 0, "policy": "ppo", **r["summary"]["return"]})
+
         def _on_step(self) -> bool:
             if args.eval_every and self.num_timesteps % args.eval_every < args.n_envs:
                 r = evaluate(args.env_id, self.model, args.eval_episodes, eval_seeds, args.env_kwargs)
@@ -92,7 +107,7 @@ def train(args: Args):
 
     # 4. PPO
     model = PPO("MlpPolicy", envs, n_steps=args.n_steps, batch_size=args.batch_size,
-                learning_rate=args.learning_rate, seed=args.seed, device="cpu", verbose=0,
+                learning_rate=args.learning_rate, n_epochs=args.n_epochs, seed=args.seed, device="cpu", verbose=0,
                 tensorboard_log=str(out / "tb") if args.tensorboard else None)
     callbacks = CallbackList([
         CheckpointCallback(save_freq=max(args.eval_every // args.n_envs, 1) if args.eval_every else 10**9,
@@ -110,8 +125,60 @@ def train(args: Args):
     print(json.dumps({k: v for k, v in summary.items() if k != "args"}))
     envs.close()
     probe.close()
+    plot_learning_curve(out)
     return model, summary
 
 
+def monitor_returns(out: Path) -> np.ndarray:
+    """(n, 2) array of (timesteps so far, episode return) from the Monitor CSVs, in time order."""
+    rows = []
+    for f in sorted((Path(out) / "monitor").glob("*.monitor.csv")):
+        lines = f.read_text().splitlines()[2:]  # a JSON comment line, then the header
+        rows += [(float(t), float(r)) for r, _, t in (ln.split(",")[:3] for ln in lines if ln)]
+    rows.sort()
+    return np.array([(i + 1, r) for i, (_, r) in enumerate(rows)], float).reshape(-1, 2)
+
+
+def plot_learning_curve(out, path=None, window: int = 64):
+    """Draw ``<out>/learning_curve.png``; returns its path, or None without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    out = Path(out)
+    path = Path(path or out / "learning_curve.png")
+    train_ret = monitor_returns(out)
+    hist = json.loads((out / "eval.json").read_text()) if (out / "eval.json").exists() else []
+    cfg = json.loads((out / "train.json").read_text())["args"] if (out / "train.json").exists() else {}
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    if len(train_ret):
+        ax.plot(train_ret[:, 0], train_ret[:, 1], ".", color="0.75", ms=3, label="training episode")
+        w = min(window, len(train_ret))
+        mov = np.convolve(train_ret[:, 1], np.ones(w) / w, mode="valid")
+        ax.plot(train_ret[w - 1:, 0], mov, color="C0", label=f"training, moving mean of {w}")
+    ppo = [h for h in hist if h["policy"] == "ppo"]
+    if ppo:
+        ax.errorbar([h["timesteps"] for h in ppo], [h["mean"] for h in ppo], yerr=[h["std"] for h in ppo],
+                    fmt="o-", color="C1", capsize=3, label="PPO, deterministic evaluation (mean, std)")
+    for h in hist:
+        if h["policy"] == "scripted":
+            ax.axhline(h["mean"], color="C3", ls="--", label=f"scripted picker ({h['mean']:.2f})")
+    ax.set_xlabel("environment steps (picks)")
+    ax.set_ylabel("episode return")
+    ax.set_title(f"PPO on {cfg.get('env_id', '?')} {cfg.get('env_kwargs', '')}", fontsize=7)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 if __name__ == "__main__":
-    train(parse())
+    a = parse()
+    if a.plot_only:
+        print(plot_learning_curve(a.out))
+    else:
+        train(a)

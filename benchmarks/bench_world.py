@@ -22,10 +22,17 @@ resumes where it stopped; the CSV is the raw data behind docs/performance.md):
       Mean picking ratio of each preset over the same episodes (episode e uses pile seed
       e % piles and pick seed e), with a 95 % confidence interval (t distribution), and the
       difference to `reference` with its 95 % interval (Welch).
+
+  A preset may carry changes, to probe one knob on the same episodes:
+  ``default:solver.iterations=20`` or ``fast:solver.iterations=20,targets.n_links=10``
+  (section.field=value, values parsed as Python literals); the row's preset column holds the
+  whole string and its config_key the changed physics.
 """
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses as dc
 import statistics
 import sys
 import time
@@ -36,12 +43,31 @@ import numpy as np
 from tangle_gym.experiments.fitting import mean_ci, welch_diff
 from tangle_gym.experiments.runner import append_rows, read_rows
 from tangle_gym.geometry import GrainSpec
-from tangle_gym.world import PickParams, World
+from tangle_gym.world import PickParams, World, WorldConfig, default_config
 from tangle_gym.world.protocol import make_pile, pick
 
 FIELDS = ["kind", "preset", "config_key", "n_targets", "n_grains", "grain_type", "target_type", "pile_seed", "pick_seed",
           "n_picked", "picking_ratio", "grains_lifted", "pick_wall_s", "pile_wall_s", "episode_wall_s", "sim_s",
           "healthy", "max_penetration_ratio", "problems"]
+
+
+def preset_config(name: str) -> WorldConfig:
+    """``"default"`` or ``"default:solver.iterations=20,targets.n_links=10"`` -> its WorldConfig
+    (``preset`` set to the whole string, so rows and caches of a variant never mix with the preset's)."""
+    base, _, changes = name.partition(":")
+    cfg = default_config(base)
+    for change in filter(None, changes.split(",")):
+        path, eq, value = change.partition("=")
+        section, dot, fld = path.strip().partition(".")
+        if not eq or not dot or not hasattr(cfg, section) or not hasattr(getattr(cfg, section), fld):
+            raise SystemExit(f"bad preset change {change!r} in {name!r}: use section.field=value, "
+                             f"e.g. solver.iterations=20")
+        try:
+            v = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            v = value.strip()
+        cfg = cfg.replace(**{section: dc.replace(getattr(cfg, section), **{fld: v})})
+    return cfg.replace(preset=name) if changes else cfg
 
 
 def _key(r: dict) -> tuple:
@@ -53,7 +79,7 @@ def _key(r: dict) -> tuple:
 def run_episode(kind, world: World, nt, ng, grain_type, target_type, pile_seed, pick_seed) -> dict:
     """One episode; the naive preset generates its pile uncached, the others use the world's cache."""
     params = PickParams(GrainSpec(grain_type), grain_count=ng)
-    if world.cfg.preset == "naive":
+    if world.cfg.preset.split(":")[0] == "naive":
         t0 = time.perf_counter()
         pile = make_pile(world.cfg, nt, target_type, pile_seed)
         res = pick(world.cfg, pile, params, seed=pick_seed)
@@ -80,7 +106,7 @@ def _episodes(args, kind, plan):
     for spec in plan:
         preset = spec[0]
         if preset not in worlds:
-            worlds[preset] = World(preset, cache_dir=args.cache_dir)
+            worlds[preset] = World(preset_config(preset), cache_dir=args.cache_dir)
         row_key = tuple(str(x) for x in (kind, preset, worlds[preset].cfg.key()) + spec[1:])
         if row_key in done:
             rows.append(done[row_key])

@@ -10,12 +10,14 @@ def test_train_smoke_save_load_and_evaluate(tmp_path):
     from baselines.train_ppo import Args, train
 
     kw = {"preset": "fast", "n_targets_range": [4, 4], "grain_count_range": [1, 8], "pile_pool": 1}
-    args = Args(env_kwargs=kw, total_timesteps=8, n_envs=1, n_steps=4, batch_size=4, eval_every=4,
-                eval_episodes=1, out=str(tmp_path), vec="dummy")
+    args = Args(env_kwargs=kw, total_timesteps=8, n_steps=4, batch_size=4, eval_every=4,
+                eval_episodes=1, out=str(tmp_path), n_envs=2, vec="subproc")
     model, summary = train(args)
     assert (tmp_path / "model.zip").exists() and summary["timesteps"] >= 8
     hist = json.loads((tmp_path / "eval.json").read_text())
     assert {h["policy"] for h in hist} == {"scripted", "ppo"}
+    assert [h["timesteps"] for h in hist if h["policy"] == "ppo"][0] == 0  # the untrained policy first
+    assert (tmp_path / "learning_curve.png").stat().st_size > 1000
     res = evaluate_main(["--env", "TanglePick-v0", "--policies", str(tmp_path / "model.zip"), "scripted",
                          "--episodes", "1", "--env-kwargs", json.dumps(kw), "--out", str(tmp_path / "e.csv")])
     assert set(res) == {str(tmp_path / "model.zip"), "scripted"}
