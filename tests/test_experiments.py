@@ -139,3 +139,30 @@ def test_confidence_intervals_match_scipy():
     ci = stats.ttest_ind(x, ref, equal_var=False).confidence_interval(0.95)
     assert d == pytest.approx(x.mean() - ref.mean()) and half == pytest.approx((ci.high - ci.low) / 2)
     assert welch_diff(np.ones(3), np.zeros(4)) == (1.0, 0.0) and np.isnan(mean_ci([1.0]))
+
+
+def test_runner_never_reuses_replicas_of_other_physics(tmp_path):
+    from tangle_gym.experiments.runner import checked_config, run_tasks
+    from tangle_gym.world import default_config
+
+    calls = []
+
+    def fn(x, config_key):
+        calls.append((x, config_key))
+        return {"y": 2 * x}
+
+    out = tmp_path / "r.csv"
+    fields = ["x", "config_key", "y"]
+    tasks = [dict(x=1, config_key="aaa"), dict(x=2, config_key="aaa")]
+    assert [r["y"] for r in run_tasks(fn, tasks, out, fields)] == ["2", "4"]
+    assert [r["y"] for r in run_tasks(fn, tasks, out, fields)] == ["2", "4"] and len(calls) == 2  # resumed
+    # the same replicas planned for other physics are run again, not taken from the CSV
+    run_tasks(fn, [dict(x=1, config_key="bbb")], out, fields)
+    assert calls[-1] == (1, "bbb") and len(calls) == 3
+    # a CSV written with other columns (an older version) is refused, not appended to
+    with pytest.raises(ValueError, match="columns"):
+        run_tasks(fn, tasks, out, ["x", "y"])
+    # a worker whose preset hashes differently from the planner's refuses the replica
+    assert checked_config("fast", default_config("fast").key()).preset == "fast"
+    with pytest.raises(RuntimeError, match="another version"):
+        checked_config("fast", default_config("default").key())

@@ -30,19 +30,19 @@ from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_exponential, pyplot
-from .runner import run_tasks
+from .runner import checked_config, run_tasks
 
 PAPER = {"a": 0.31, "b": -0.43}
 TASK_FIELDS = ["sweep", "n_corners", "material", "n_grains", "container_diameter", "replica", "seed", "preset",
-               "vibrate_time"]
+               "vibrate_time", "config_key"]
 RESULT_FIELDS = ["n_segments", "mass_g", "d_c_over_d_g", "pile_height", "packing_fraction", "healthy", "problems",
                  "sim_s", "wall_s"]
 
 
-def replica(sweep, n_corners, material, n_grains, container_diameter, replica, seed, preset, vibrate_time,
+def replica(sweep, n_corners, material, n_grains, container_diameter, replica, seed, preset, vibrate_time, config_key=None,
             amplitude=0.0005, frequency=30.0) -> dict:
     """One poured and vibrated pile; returns the measured row."""
-    cfg = default_config(preset)
+    cfg = checked_config(preset, config_key)
     spec = GrainSpec(int(n_corners), material=material)
     r = pour_and_vibrate(cfg, [spec] * int(n_grains), float(container_diameter), 0.1, seed=int(seed),
                          vibrate_time=float(vibrate_time), amplitude=amplitude, frequency=frequency)
@@ -60,12 +60,13 @@ def plan(args) -> list[dict]:
     n_seg = 200 if args.quick else 800
     vib = 0.5 if args.quick else 10.0
     d_c = 0.05
+    ck = default_config(args.preset).key()  # replicas of other physics are never reused on resume
     tasks = []
 
     def add(sweep, nc, mat, n, dc):
         for k in range(args.replicas):
             tasks.append(dict(sweep=sweep, n_corners=nc, material=mat, n_grains=int(n), container_diameter=round(dc, 5),
-                              replica=k, seed=args.seed + k, preset=args.preset, vibrate_time=vib))
+                              replica=k, seed=args.seed + k, preset=args.preset, vibrate_time=vib, config_key=ck))
 
     if "types" in args.sweeps:
         for nc in range(5):

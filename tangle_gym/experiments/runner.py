@@ -17,7 +17,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-__all__ = ["run_tasks", "read_rows", "append_rows"]
+__all__ = ["run_tasks", "read_rows", "append_rows", "checked_config"]
 
 
 def read_rows(path) -> list[dict]:
@@ -38,6 +38,19 @@ def append_rows(path, fields, rows) -> None:
         if new:
             w.writeheader()
         w.writerows(rows)
+
+
+def checked_config(preset: str, config_key=None):
+    """The preset's WorldConfig; raises when a replica was planned for other physics (``config_key``:
+    ``WorldConfig.key()``, a hash of every constant and the package version), e.g. Ray workers
+    running another version of tangle-gym than the process that planned the run."""
+    from ..world import default_config
+
+    cfg = default_config(preset)
+    if config_key is not None and str(config_key) != cfg.key():
+        raise RuntimeError(f"replica planned for config {config_key}, but this worker's {preset!r} is {cfg.key()}: "
+                           "the workers run another version of tangle-gym")
+    return cfg
 
 
 def _key(task: dict) -> tuple:
@@ -63,6 +76,12 @@ def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     out = Path(out_csv)
     out.parent.mkdir(parents=True, exist_ok=True)
+    if out.exists() and out.stat().st_size:
+        with out.open() as f:
+            header = next(csv.reader(f), [])
+        if header != list(fields):
+            raise ValueError(f"{out} has the columns {header}, this run writes {list(fields)} (an older version "
+                             "of tangle-gym?): move it away or give another output folder")
     done = {}
     for r in read_rows(out):
         done[_key({k: r[k] for k in tasks[0]}) if tasks else ()] = r
