@@ -322,11 +322,11 @@ def test_settled_pile_does_not_gain_energy():
     from tangle_gym.world.validation import settling_energy_gain
 
     # Measured at 8 spiky strands, seeds 0-3, as the height the pile could be lifted by with the
-    # energy gained in 0.2 s: reference 0, 0, 0, 0 mm; default 0, 5.7, 0, 0.7 mm; fast 3.2, 1.4, 0,
-    # 0.8 mm (unconverged contact forces giving back stored penetration; reported by
+    # energy gained in 0.2 s: reference 0, 0, 0, 0 mm; default 0, 0.96, 0, 0.17 mm (30 iterations;
+    # 0, 5.7, 0, 0.7 mm at 10); fast 3.2, 1.4, 0, 0.8 mm (unconverged contact forces giving back stored penetration; reported by
     # benchmarks/speed_vs_error.py).  The converged preset gains nothing; a numerical blow-up
     # gains orders of magnitude more than a centimetre.
-    for preset, bound in (("reference", 0.5e-3), ("default", 1e-2)):
+    for preset, bound in (("reference", 0.5e-3), ("default", 3e-3)):
         w = World(preset)
         for seed in (0, 1):
             out = settling_energy_gain(w.cfg, w.pile(seed, "spiky", 8), duration=0.2)

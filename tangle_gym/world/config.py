@@ -44,11 +44,20 @@ class SolverConfig:
     (measured), about 0.74 mm per m/s of impact speed.  MuJoCo's default contact softness
     (solref 0.02 s) lets millimetre bodies sink by about 6 mm, so contacts are
     much stiffer here.
+
+    PGS iterations decide the picking ratio, not just the numerics: at 10 (and
+    6) iterations the contact forces inside the curled pile are so far from
+    converged that the strands hold together as one network and the magnet
+    lifts whole nests; spiky 50/50, 20 episodes, against ``reference``
+    (0.030): 10 iterations +0.203 +- 0.143, 20 +0.060 +- 0.099, 30 +0.012 +-
+    0.033, 50 +0.015 +- 0.05 (docs/performance.md).  Hence 30 by default.  The
+    pile's big island always uses all of them (``opt.tolerance`` 1e-5 stops
+    only the small islands early: measured, not adopted).
     """
 
     timestep: float = 0.001
     solver: str = "PGS"
-    iterations: int = 10
+    iterations: int = 30
     cone: str = "elliptic"
     integrator: str = "implicitfast"
     solref: tuple = (0.002, 1.0)
