@@ -21,7 +21,32 @@ import tangle_gym  # noqa: F401  (registers the envs)
 
 from .scripted import RandomPolicy, ScriptedPicker
 
-__all__ = ["load_policy", "evaluate", "main"]
+__all__ = ["load_policy", "evaluate", "main", "ObsNormalizedPolicy"]
+
+
+class ObsNormalizedPolicy:
+    """A model trained on VecNormalize'd observations, fed raw ones: normalises them with the
+    training statistics (mean, var; clipped to +-clip) before ``model.predict``."""
+
+    def __init__(self, model, mean, var, clip: float = 10.0, epsilon: float = 1e-8):
+        self.model = model
+        self.mean, self.var = np.array(mean, np.float64), np.array(var, np.float64)
+        self.clip, self.epsilon = float(clip), float(epsilon)
+
+    def normalize(self, obs):
+        z = (np.asarray(obs, np.float64) - self.mean) / np.sqrt(self.var + self.epsilon)
+        return np.clip(z, -self.clip, self.clip).astype(np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self.model.predict(self.normalize(obs), state, episode_start, deterministic)
+
+    def save(self, path):
+        np.savez(path, mean=self.mean, var=self.var, clip=self.clip, epsilon=self.epsilon)
+
+    @classmethod
+    def load(cls, model, path):
+        z = np.load(path)
+        return cls(model, z["mean"], z["var"], float(z["clip"]), float(z["epsilon"]))
 
 
 def load_policy(name: str, env, seed: int = 0):
@@ -33,7 +58,9 @@ def load_policy(name: str, env, seed: int = 0):
     if path.suffix == ".zip" or path.with_suffix(".zip").exists():
         from stable_baselines3 import PPO
 
-        return PPO.load(str(path), device="cpu")
+        model = PPO.load(str(path), device="cpu")
+        norm = path.with_suffix(".zip").with_name("obs_norm.npz")  # written by train_ppo --normalize-obs
+        return ObsNormalizedPolicy.load(model, norm) if norm.exists() else model
     raise ValueError(f"unknown policy {name!r}: use 'scripted', 'random' or a saved PPO .zip")
 
 

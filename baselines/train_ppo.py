@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import json
 import random
+import textwrap
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +42,7 @@ class Args:
     tensorboard: bool = False
     vec: str = "subproc"       # or "dummy"
     plot_only: bool = False    # only redraw <out>/learning_curve.png from a finished run
+    normalize_obs: bool = False  # VecNormalize the observations (running mean/std; saved as obs_norm.npz)
 
 
 def parse() -> Args:
@@ -62,11 +64,11 @@ def train(args: Args):
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, CallbackList
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     import tangle_gym  # noqa: F401
 
-    from .evaluate import evaluate
+    from .evaluate import ObsNormalizedPolicy, evaluate
     from .scripted import ScriptedPicker
 
     # 1. seeding
@@ -83,6 +85,13 @@ def train(args: Args):
     vec_id = args.env_id if ":" in args.env_id else f"tangle_gym:{args.env_id}"
     envs = make_vec_env(vec_id, n_envs=args.n_envs, seed=args.seed, env_kwargs=args.env_kwargs,
                         vec_env_cls=vec_cls, monitor_dir=str(out / "monitor"))
+    if args.normalize_obs:  # the envs' features span very different scales (e.g. quota / 400)
+        envs = VecNormalize(envs, norm_obs=True, norm_reward=False)
+
+    def policy_now():  # what evaluation runs: the model, seeing observations as in training
+        if not args.normalize_obs:
+            return model
+        return ObsNormalizedPolicy(model, envs.obs_rms.mean, envs.obs_rms.var, envs.clip_obs, envs.epsilon)
 
     # 3. the scripted picker's score on the fixed evaluation seeds, once
     probe = gym.make(args.env_id, **args.env_kwargs)
@@ -95,12 +104,12 @@ def train(args: Args):
     class EvalAgainstScripted(BaseCallback):
         def _on_training_start(self) -> None:  # the untrained policy: the curve's first point
             if args.eval_every:
-                r = evaluate(args.env_id, self.model, args.eval_episodes, eval_seeds, args.env_kwargs)
+                r = evaluate(args.env_id, policy_now(), args.eval_episodes, eval_seeds, args.env_kwargs)
                 history.append({"timesteps": 0, "policy": "ppo", **r["summary"]["return"]})
 
         def _on_step(self) -> bool:
             if args.eval_every and self.num_timesteps % args.eval_every < args.n_envs:
-                r = evaluate(args.env_id, self.model, args.eval_episodes, eval_seeds, args.env_kwargs)
+                r = evaluate(args.env_id, policy_now(), args.eval_episodes, eval_seeds, args.env_kwargs)
                 history.append({"timesteps": self.num_timesteps, "policy": "ppo", **r["summary"]["return"]})
                 (out / "eval.json").write_text(json.dumps(history, indent=2))
             return True
@@ -118,6 +127,8 @@ def train(args: Args):
     model.learn(total_timesteps=args.total_timesteps, callback=callbacks, progress_bar=args.progress_bar)
     wall = time.perf_counter() - t0
     model.save(out / "model.zip")
+    if args.normalize_obs:  # evaluate.load_policy finds it beside the model
+        policy_now().save(out / "obs_norm.npz")
     (out / "eval.json").write_text(json.dumps(history, indent=2))
     summary = {"timesteps": model.num_timesteps, "wall_s": wall,
                "wall_s_per_1000_steps": 1000 * wall / max(model.num_timesteps, 1), "args": dataclasses.asdict(args)}
@@ -168,7 +179,7 @@ def plot_learning_curve(out, path=None, window: int = 64):
             ax.axhline(h["mean"], color="C3", ls="--", label=f"scripted picker ({h['mean']:.2f})")
     ax.set_xlabel("environment steps (picks)")
     ax.set_ylabel("episode return")
-    ax.set_title(f"PPO on {cfg.get('env_id', '?')} {cfg.get('env_kwargs', '')}", fontsize=7)
+    ax.set_title(textwrap.fill(f"PPO on {cfg.get('env_id', '?')} {cfg.get('env_kwargs', '')}", 100), fontsize=7)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -22,3 +22,27 @@ def test_train_smoke_save_load_and_evaluate(tmp_path):
                          "--episodes", "1", "--env-kwargs", json.dumps(kw), "--out", str(tmp_path / "e.csv")])
     assert set(res) == {str(tmp_path / "model.zip"), "scripted"}
     assert (tmp_path / "e.csv").read_text().count("\n") == 3
+
+
+def test_train_with_normalized_observations_evaluates_with_the_saved_statistics(tmp_path):
+    import gymnasium as gym
+    import numpy as np
+
+    from baselines.evaluate import ObsNormalizedPolicy, load_policy
+    from baselines.train_ppo import Args, train
+
+    kw = {"preset": "fast", "n_targets_range": [4, 4], "grain_count_range": [1, 8], "pile_pool": 1,
+          "quota_range": [1, 3]}
+    args = Args(env_id="TanglePickQuota-v0", env_kwargs=kw, total_timesteps=8, n_envs=1, n_steps=4, batch_size=4,
+                eval_every=0, out=str(tmp_path), vec="dummy", normalize_obs=True)
+    model, _ = train(args)
+    assert (tmp_path / "obs_norm.npz").exists()
+    env = gym.make("TanglePickQuota-v0", **kw)
+    pol = load_policy(str(tmp_path / "model.zip"), env.unwrapped)
+    assert isinstance(pol, ObsNormalizedPolicy)
+    obs, _ = env.reset(seed=0)
+    z = (obs - pol.mean) / np.sqrt(pol.var + pol.epsilon)
+    assert np.allclose(pol.normalize(obs), np.clip(z, -pol.clip, pol.clip), atol=1e-6)
+    assert np.array_equal(pol.predict(obs)[0], model.predict(pol.normalize(obs), deterministic=True)[0])
+    assert not np.allclose(pol.var, 1.0)  # statistics were gathered in training, not the initial ones
+    env.close()
