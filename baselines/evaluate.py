@@ -122,6 +122,15 @@ def main(argv=None):
         print(f"{name:<24}{s['return']['mean']:>9.2f} ± {s['return']['std']:<5.2f}{s['picked']['mean']:>9.2f} ± "
               f"{s['picked']['std']:<5.2f}{s['picking_ratio']['mean']:>11.3f} ± {s['picking_ratio']['std']:<5.3f}"
               f"{s['wall_time']['mean']:>10.2f}{s['healthy_episodes']:>6}/{a.episodes}")
+    if "scripted" in results and len(results) > 1:  # paired: every policy saw the same seeds
+        from tangle_gym.experiments.fitting import mean_ci
+
+        ref = np.array([r["return"] for r in results["scripted"]["rows"]])
+        print("return minus the scripted picker's on the same seed (mean, 95 % t interval; wins/ties/losses):")
+        for name, r in results.items():
+            if name != "scripted":
+                d = np.array([x["return"] for x in r["rows"]]) - ref
+                print(f"  {name:<22}{d.mean():+8.2f} +- {mean_ci(d):.2f}   {(d > 0).sum()}/{(d == 0).sum()}/{(d < 0).sum()}")
     if a.out:
         out = Path(a.out)
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,109 @@
+"""Speed against picking-ratio error of presets and their one-knob variants, with the Pareto front.
+
+    python benchmarks/pareto.py [--accuracy benchmarks/results/accuracy.csv]
+                                [--speed benchmarks/results/speed_pareto.csv] [--plot docs/img/pareto.png]
+
+Joins two measurements made by ``bench_world.py`` for the same preset labels (``default``,
+``default:solver.iterations=20``, ...; rows are matched on the label *and* the hash of its
+current physics, so rows of older physics are ignored):
+
+* the error: mean picking ratio minus ``reference``'s over the same episodes, with its 95 %
+  Welch interval, from ``bench_world.py accuracy`` (20 episodes each);
+* the cost: median wall time of a pick, from ``bench_world.py speed`` with all labels in **one
+  run** (so that the timings share the machine's load), e.g.
+
+      python benchmarks/bench_world.py speed --presets reference default default:solver.iterations=10 \\
+          fast --types 4 --seeds 2 --target-type spiky --out benchmarks/results/speed_pareto.csv
+
+Prints the table (with the ratio of each time to ``default``'s) and draws |error| against time,
+the Pareto front (no other point both faster and more accurate) joined, presets as squares.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_world import preset_config  # noqa: E402
+from speed_vs_error import _pareto  # noqa: E402
+
+from tangle_gym.experiments.fitting import welch_diff  # noqa: E402
+from tangle_gym.experiments.runner import read_rows  # noqa: E402
+
+PRESETS = ("fast", "default", "reference")
+
+
+def _current(rows, label, kind):
+    key = preset_config(label).key()
+    return [r for r in rows if r["kind"] == kind and r["preset"] == label and r["config_key"] == key]
+
+
+def summarise(acc_rows, speed_rows) -> list[dict]:
+    labels = list(dict.fromkeys(r["preset"] for r in speed_rows))
+    ref = np.array([float(r["picking_ratio"]) for r in _current(acc_rows, "reference", "accuracy")])
+    if len(ref) < 2:
+        raise SystemExit("no current reference rows in the accuracy CSV: run bench_world.py accuracy first")
+    out = []
+    for label in labels:
+        acc = np.array([float(r["picking_ratio"]) for r in _current(acc_rows, label, "accuracy")])
+        sp = [float(r["pick_wall_s"]) for r in _current(speed_rows, label, "speed")]
+        if not sp or (label != "reference" and len(acc) < 2):
+            print(f"  skipped {label}: {len(acc)} accuracy rows, {len(sp)} speed rows", file=sys.stderr)
+            continue
+        d, half = (0.0, 0.0) if label == "reference" else welch_diff(acc, ref)
+        out.append(dict(label=label, n=len(acc) if label != "reference" else len(ref), ratio=float((acc if label != "reference" else ref).mean()),
+                        diff=d, ci=half, pick_s=statistics.median(sp), n_speed=len(sp)))
+    return out
+
+
+def report(summary, plot=None):
+    t_def = next((s["pick_s"] for s in summary if s["label"] == "default"), None)
+    front = set(_pareto([(s["pick_s"], abs(s["diff"])) for s in summary]))
+    print(f"{'setting':<40}{'n':>4}{'ratio':>8}{'diff to ref':>12}{'95% CI':>8}{'pick s':>9}{'x default':>10}{'front':>7}")
+    for i, s in enumerate(summary):
+        rel = f"{s['pick_s'] / t_def:.2f}" if t_def else ""
+        print(f"{s['label']:<40}{s['n']:>4}{s['ratio']:>8.3f}{s['diff']:>+12.3f}{s['ci']:>8.3f}{s['pick_s']:>9.1f}"
+              f"{rel:>10}{'yes' if i in front else '':>7}")
+    if plot:
+        from tangle_gym.experiments.fitting import pyplot
+
+        plt = pyplot()
+        if plt is None:
+            return
+        fig, ax = plt.subplots(figsize=(6.4, 4.2))
+        f = sorted((summary[i]["pick_s"], abs(summary[i]["diff"])) for i in front)
+        ax.plot([p[0] for p in f], [p[1] for p in f], "-", color="C0", lw=1, label="Pareto front")
+        for i, s in enumerate(summary):
+            preset = s["label"] in PRESETS
+            ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=s["ci"], fmt="s" if preset else "o", capsize=2,
+                        color="C3" if preset else ("C0" if i in front else "0.5"), ms=7 if preset else 5)
+            ax.annotate(s["label"].replace("solver.", ""), (s["pick_s"], abs(s["diff"])), fontsize=6,
+                        xytext=(4, 3), textcoords="offset points")
+        ax.axhline(0.05, color="k", ls=":", lw=1, label="goal: within 0.05 of reference")
+        ax.set_xscale("log")
+        ax.set_xlabel("wall time per pick (s, median, one run)")
+        ax.set_ylabel("|mean picking ratio - reference's| (95 % CI)")
+        ax.set_title("Presets (squares) and one-knob variants, 50 spiky / 50 type-4", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        Path(plot).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(plot, dpi=120)
+        plt.close(fig)
+        print(f"plot: {plot}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--accuracy", default="benchmarks/results/accuracy.csv")
+    ap.add_argument("--speed", default="benchmarks/results/speed_pareto.csv")
+    ap.add_argument("--plot", default="docs/img/pareto.png")
+    a = ap.parse_args(argv)
+    report(summarise(read_rows(a.accuracy), read_rows(a.speed)), a.plot)
+
+
+if __name__ == "__main__":
+    main()
