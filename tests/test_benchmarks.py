@@ -1,0 +1,44 @@
+"""The benchmark scripts' own logic (not their timings): preset variants and the Pareto join."""
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+
+def test_preset_variants_change_one_knob_and_their_hash():
+    from bench_world import preset_config
+
+    from tangle_gym.world import default_config
+
+    base = default_config("default")
+    assert preset_config("default") == base
+    v = preset_config("default:solver.iterations=20,targets.n_links=12")
+    assert (v.solver.iterations, v.targets.n_links, v.preset) == (20, 12, "default:solver.iterations=20,targets.n_links=12")
+    assert v.solver.timestep == base.solver.timestep and v.magnet == base.magnet  # nothing else changed
+    assert v.key() != base.key() and preset_config("default:solver.iterations=20").key() != v.key()
+    for bad in ("default:iterations=20", "default:solver.iters=20", "default:solver.iterations"):
+        with pytest.raises(SystemExit, match="section.field=value"):
+            preset_config(bad)
+    with pytest.raises(ValueError, match="iterations"):  # the config's own validation still applies
+        preset_config("default:solver.iterations=0")
+
+
+def test_pareto_join_uses_current_rows_and_marks_the_front():
+    from bench_world import preset_config
+    from pareto import summarise
+
+    def row(kind, label, ratio, wall, key=None):
+        return dict(kind=kind, preset=label, config_key=key or preset_config(label).key(), picking_ratio=str(ratio),
+                    pick_wall_s=str(wall))
+
+    acc = [row("accuracy", "reference", r, 90) for r in (0.0, 0.1)]
+    acc += [row("accuracy", "default", r, 10) for r in (0.0, 0.2)]
+    acc += [row("accuracy", "fast", r, 5) for r in (0.5, 0.7)]
+    acc += [row("accuracy", "fast", 0.0, 5, key="stale")] * 5  # older physics: ignored
+    speed = [row("speed", p, 0, t) for p, t in (("reference", 90), ("default", 10), ("default", 12), ("fast", 5))]
+    s = {x["label"]: x for x in summarise(acc, speed)}
+    assert s["default"]["diff"] == pytest.approx(0.05) and s["default"]["pick_s"] == pytest.approx(11)
+    assert s["fast"]["diff"] == pytest.approx(0.55) and s["fast"]["n"] == 2
+    assert s["reference"]["diff"] == 0.0
