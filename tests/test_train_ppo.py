@@ -34,9 +34,11 @@ def test_train_with_normalized_observations_evaluates_with_the_saved_statistics(
     kw = {"preset": "fast", "n_targets_range": [4, 4], "grain_count_range": [1, 8], "pile_pool": 1,
           "quota_range": [1, 3]}
     args = Args(env_id="TanglePickQuota-v0", env_kwargs=kw, total_timesteps=8, n_envs=1, n_steps=4, batch_size=4,
-                eval_every=0, out=str(tmp_path), vec="dummy", normalize_obs=True)
+                eval_every=0, out=str(tmp_path), vec="dummy", normalize_obs=True, tensorboard=True,
+                progress_bar=True)
     model, _ = train(args)
     assert (tmp_path / "obs_norm.npz").exists()
+    assert list((tmp_path / "tb").rglob("events.out.tfevents.*"))  # the optional TensorBoard log
     env = gym.make("TanglePickQuota-v0", **kw)
     pol = load_policy(str(tmp_path / "model.zip"), env.unwrapped)
     assert isinstance(pol, ObsNormalizedPolicy)
