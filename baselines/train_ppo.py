@@ -141,7 +141,8 @@ def train(args: Args):
 
 
 def monitor_returns(out: Path) -> np.ndarray:
-    """(n, 2) array of (timesteps so far, episode return) from the Monitor CSVs, in time order."""
+    """(n, 2) array of (episodes so far, episode return) from the Monitor CSVs, in time order.
+    (SB3's ``monitor.load_results`` does this but needs pandas, which SB3 2.9 no longer installs.)"""
     rows = []
     for f in sorted((Path(out) / "monitor").glob("*.monitor.csv")):
         lines = f.read_text().splitlines()[2:]  # a JSON comment line, then the header

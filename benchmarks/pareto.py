@@ -51,12 +51,12 @@ def summarise(acc_rows, speed_rows) -> list[dict]:
     for label in labels:
         acc = np.array([float(r["picking_ratio"]) for r in _current(acc_rows, label, "accuracy")])
         sp = [float(r["pick_wall_s"]) for r in _current(speed_rows, label, "speed")]
-        if not sp or (label != "reference" and len(acc) < 2):
+        if not sp or len(acc) < 2:
             print(f"  skipped {label}: {len(acc)} accuracy rows, {len(sp)} speed rows", file=sys.stderr)
             continue
         d, half = (0.0, 0.0) if label == "reference" else welch_diff(acc, ref)
-        out.append(dict(label=label, n=len(acc) if label != "reference" else len(ref), ratio=float((acc if label != "reference" else ref).mean()),
-                        diff=d, ci=half, pick_s=statistics.median(sp), n_speed=len(sp)))
+        out.append(dict(label=label, n=len(acc), ratio=float(acc.mean()), diff=d, ci=half,
+                        pick_s=statistics.median(sp), n_speed=len(sp)))
     return out
 
 

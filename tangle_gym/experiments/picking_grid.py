@@ -29,7 +29,7 @@ from scipy import stats
 from ..geometry import GrainSpec
 from ..world import PickParams, World, default_config
 from .fitting import pyplot
-from .runner import run_tasks
+from .runner import checked_config, run_tasks
 
 #: config_key: a hash of the preset's physical constants (and the package version), so that a resumed
 #: run never reuses replicas made with other physics
@@ -41,13 +41,11 @@ _WORLDS: dict = {}
 def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset, config_key=None,
             cache_dir=None) -> dict:
     """One pick; worlds (and their pile caches) are kept per worker process."""
+    cfg = checked_config(preset, config_key)
     key = (preset, cache_dir)
     if key not in _WORLDS:
-        _WORLDS[key] = World(preset, cache_dir=cache_dir)
+        _WORLDS[key] = World(cfg, cache_dir=cache_dir)
     w = _WORLDS[key]
-    if config_key is not None and config_key != w.cfg.key():
-        raise RuntimeError(f"replica planned for config {config_key}, but this worker's {preset!r} is {w.cfg.key()}: "
-                           "the workers run another version of tangle-gym")
     pile = w.pile(int(seed), target_type, int(n_targets))
     r = w.pick(pile, PickParams(GrainSpec(int(grain_type), material="steel"), grain_count=int(n_grains),
                                 drop_height=0.1, energise_delay=0.0, dwell=0.1), seed=int(seed))
