@@ -55,6 +55,7 @@ def _settings() -> dict:
     return {
         "reference": ref,
         "timestep=1ms": S(timestep=0.001),
+        "iterations=30": S(iterations=30),
         "iterations=20": S(iterations=20),
         "iterations=10": S(iterations=10),
         "iterations=6": S(iterations=6),
@@ -74,7 +75,7 @@ def _settings() -> dict:
     }
 
 
-FIELDS = ["setting", "pile_seed", "pick_seed", "n_picked", "picking_ratio", "pick_wall_s", "pile_wall_s", "healthy",
+FIELDS = ["setting", "config_key", "pile_seed", "pick_seed", "n_picked", "picking_ratio", "pick_wall_s", "pile_wall_s", "healthy",
           "max_penetration_ratio", "problems"]
 DET_FIELDS = ["setting", "sag_error_nonspiky_m", "sag_error_spiky_m", "energy_gain_lift_m", "energy_drift_J"]
 
@@ -97,7 +98,9 @@ def run(args):
     if "reference" not in names:
         names = ["reference"] + names
     out, det_out = Path(args.out), Path(args.out).with_name(Path(args.out).stem + "_deterministic.csv")
-    done = {(r["setting"], r["pick_seed"]) for r in read_rows(out)}
+    # a row counts only for the physics it was measured with (a setting's config may change)
+    done = {(r["setting"], r["pick_seed"]) for r in read_rows(out)
+            if r["setting"] in settings and r["config_key"] == settings[r["setting"]].key()}
     det_done = {r["setting"] for r in read_rows(det_out)}
     for name in names:
         cfg = settings[name]
@@ -114,7 +117,7 @@ def run(args):
                 continue
             pile = world.pile(e % args.piles, args.target_type, args.nt)
             res = world.pick(pile, PickParams(GrainSpec(args.grain_type), grain_count=args.ng), seed=e)
-            row = dict(setting=name, pile_seed=e % args.piles, pick_seed=e, n_picked=res.n_picked,
+            row = dict(setting=name, config_key=cfg.key(), pile_seed=e % args.piles, pick_seed=e, n_picked=res.n_picked,
                        picking_ratio=res.picking_ratio, pick_wall_s=round(res.wall_time, 3),
                        pile_wall_s=round(pile.wall_time, 3), healthy=int(res.health.ok and pile.health.ok),
                        max_penetration_ratio=round(max(p.max_penetration_ratio for p in res.health.phases), 3),
@@ -127,7 +130,8 @@ def run(args):
 
 def report(args, names):
     out = Path(args.out)
-    rows = read_rows(out)
+    settings = _settings()
+    rows = [r for r in read_rows(out) if r["setting"] in settings and r["config_key"] == settings[r["setting"]].key()]
     det = {r["setting"]: r for r in read_rows(out.with_name(out.stem + "_deterministic.csv"))}
     by = {n: [r for r in rows if r["setting"] == n] for n in names}
     ref = np.array([float(r["picking_ratio"]) for r in by.get("reference", [])])

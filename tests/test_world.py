@@ -356,3 +356,42 @@ def test_approach_stops_where_the_disk_presses_into_something():
         deepest[stop] = worst[0]
     assert deepest[0.001] < 1.5e-3, deepest  # the threshold plus a step or two of descent (0.15 mm each)
     assert deepest[1.0] > 1.5e-3, deepest
+
+
+def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_model():
+    """``freeze_left_behind`` takes the pile the cluster has left out of the lift and the hold:
+    the same picked set as without it, frozen targets never picked and inside the container,
+    and the cached scene gets its contacts and iterations back."""
+    on = CFG.replace(protocol=dataclasses.replace(CFG.protocol, freeze_left_behind=True),
+                     solver=dataclasses.replace(CFG.solver, settle_iterations=8))
+    off = on.replace(protocol=dataclasses.replace(on.protocol, freeze_left_behind=False))
+    params = PickParams(GrainSpec(4), grain_count=15)
+    w_on, w_off = World(on), World(off)
+    pile = w_off.pile(0, "spiky", 12)
+    r_off = w_off.pick(pile, params, seed=4)
+    pile_on = dataclasses.replace(pile, key=on.key("pile", 12, "spiky", 0))
+    scene = w_on.scene(pile_on, params)
+    contype = scene.model.geom_contype.copy()
+    r_on = w_on.pick(pile_on, params, seed=4)
+    assert r_on.left_behind.sum() >= 3  # the test would pass vacuously if nothing froze
+    assert not (r_on.left_behind & r_on.picked).any()
+    assert (r_on.target_link_pos[r_on.left_behind][..., 2] < on.container.height).all()
+    np.testing.assert_array_equal(r_on.picked, r_off.picked)
+    assert not r_off.left_behind.any()
+    np.testing.assert_array_equal(scene.model.geom_contype, contype)
+    assert scene.model.opt.iterations == on.solver.iterations
+    assert r_on.health.ok, r_on.health.problems
+
+
+def test_config_fields_at_their_neutral_value_leave_the_key_alone():
+    """Knobs added after results were recorded enter the key only when used, so that the
+    reference preset's cached piles and result rows stay valid (and stay apart from users')."""
+    from tangle_gym.world.config import _KEY_NEUTRAL
+
+    ref = default_config("reference")
+    for (sub, name), neutral in _KEY_NEUTRAL.items():
+        assert getattr(getattr(ref, sub), name) == neutral
+        used = ref.replace(**{sub: dataclasses.replace(getattr(ref, sub), **{name: 7 if neutral is None else True})})
+        assert used.key() != ref.key()
+    with pytest.raises(ValueError):
+        dataclasses.replace(CFG.solver, settle_iterations=0)

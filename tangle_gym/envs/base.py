@@ -231,6 +231,7 @@ class PickEnvBase(gym.Env):
             "health": {"pick": res.health.to_dict(), "pile": self._pile.health.to_dict()},
             "pile_seed": self._pile.seed,
             "picked_mask": res.picked.copy(),
+            "left_behind": int(res.left_behind.sum()),
         }
         self.last_wall_time = time.perf_counter() - t0
         if self.report_wall_time:

@@ -56,7 +56,9 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     physical units), ``action_clipped``, ``sim_time`` (s, simulated), ``wall_time`` (s; only
     with ``report_wall_time=True``, since it breaks Gymnasium's exact
     determinism checks; always in ``env.unwrapped.last_wall_time``), ``health_ok`` and ``health`` (per-phase numerical
-    health of the pick and the pile), ``pile_seed``, ``picked_mask``.
+    health of the pick and the pile), ``pile_seed``, ``picked_mask``, ``left_behind`` (targets
+    frozen in the container once the lifted cluster had left them, see
+    ``ProtocolConfig.freeze_left_behind``; never picked).
 
     ## Arguments
     ``target_type`` ("non-spiky", "spiky", "mix"), ``n_targets_range``,

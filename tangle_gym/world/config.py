@@ -75,6 +75,9 @@ class SolverConfig:
     #: half-thicknesses with 2 ms, i.e. they could pass through each other)
     impact_substeps: int = 4
     impact_speed: float = 0.3
+    #: PGS iterations during the drop and the approach (None: ``iterations``).  The bias of
+    #: too few iterations showed in the lift (whole nests lifted, see above)
+    settle_iterations: int | None = None
 
     def __post_init__(self):
         _check_positive(self, "timestep", "gravity")
@@ -90,6 +93,9 @@ class SolverConfig:
             raise ValueError(f"impact_substeps must be an integer in [1, 16], got {self.impact_substeps!r}")
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
             raise ValueError(f"iterations must be a positive integer, got {self.iterations!r}")
+        if self.settle_iterations is not None and not (isinstance(self.settle_iterations, int)
+                                                       and self.settle_iterations >= 1):
+            raise ValueError(f"settle_iterations must be None or a positive integer, got {self.settle_iterations!r}")
 
 
 @dataclass(frozen=True)
@@ -246,7 +252,11 @@ class MagnetConfig:
     #: pressed into it deeper than this: a kinematic disk would otherwise push into whatever it
     #: meets (8.5 mm into a strand trapped under it, measured)
     stop_penetration: float = 0.001
-    start_clearance: float = 0.02    # m above the highest body when the approach starts
+    #: m above the highest body under the disk when the approach starts.  ``reference`` keeps
+    #: 20 mm; ``default`` and ``fast`` start 5 mm above: the disk's descent through the air costs
+    #: pile steps and changes nothing but how long the pile settles (spiky 50/50 against
+    #: reference: -0.012 +- 0.023 with 5 mm, 16 % less wall time; docs/performance.md)
+    start_clearance: float = 0.02
 
     def __post_init__(self):
         _check_positive(self, "radius", "thickness", "range", "approach_speed", "lift_speed", "lift_height",
@@ -274,6 +284,11 @@ class ProtocolConfig:
     #: solve the grains' free fall analytically (exact: no air drag, no contacts on the way);
     #: False simulates it step by step (the naive build)
     analytic_free_fall: bool = True
+    #: during the lift and the hold, freeze the part of the pile the lifted cluster has left
+    #: behind for good (no contacts, held in place; see ``protocol._LeftBehind``): it cannot
+    #: change the count, and its contacts were most of a lift step's cost.  Off in
+    #: ``reference`` (the converged setting) and ``naive``
+    freeze_left_behind: bool = False
 
     def __post_init__(self):
         for n in ("pour_time", "shake_time", "settle_time", "drop_settle_time", "hold_time", "max_approach_time",
@@ -299,6 +314,12 @@ class HealthConfig:
     world_height: float = 0.6
 
 
+#: Fields added after their configs' results were recorded, with the value that reproduces the
+#: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
+#: caches and result rows of configs that do not use it stay valid (tested)
+_KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None}
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """All constants of one world.  ``preset`` is informational."""
@@ -321,7 +342,11 @@ class WorldConfig:
         """Stable hash of the physics (and ``parts``), for caches."""
         from .. import __version__
 
-        blob = json.dumps([__version__, self.to_dict(), [str(p) for p in parts]], sort_keys=True, default=str)
+        d = self.to_dict()
+        for (sub, name), neutral in _KEY_NEUTRAL.items():
+            if d[sub][name] == neutral:
+                del d[sub][name]
+        blob = json.dumps([__version__, d, [str(p) for p in parts]], sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -335,7 +360,8 @@ def _reference() -> WorldConfig:
 
 
 def _default() -> WorldConfig:
-    return WorldConfig(preset="default")
+    return WorldConfig(preset="default", magnet=MagnetConfig(start_clearance=0.005),
+                       protocol=ProtocolConfig(freeze_left_behind=True))
 
 
 def _fast() -> WorldConfig:
@@ -343,7 +369,9 @@ def _fast() -> WorldConfig:
         preset="fast",
         solver=SolverConfig(timestep=0.001, iterations=6),
         targets=TargetConfig(n_links=8),
-        protocol=ProtocolConfig(shake_time=0.6, settle_time=0.3, drop_settle_time=0.2, hold_time=0.15),
+        magnet=MagnetConfig(start_clearance=0.005),
+        protocol=ProtocolConfig(shake_time=0.6, settle_time=0.3, drop_settle_time=0.2, hold_time=0.15,
+                                freeze_left_behind=True),
     )
 
 

@@ -127,6 +127,8 @@ class PickResult:
         grain_pos: (N_g, 3) final grain positions (m).
         rim_height: container rim height (m) used by the pick rule.
         contact_time: simulated time of full contact (s from the start of the approach).
+        left_behind: (N_t,) bool, targets frozen in the container during the lift or the hold
+            (``ProtocolConfig.freeze_left_behind``); never picked.
     """
 
     picked: np.ndarray
@@ -145,6 +147,7 @@ class PickResult:
     target_qpos: np.ndarray = None
     final_qpos: np.ndarray = None
     final_mocap: np.ndarray = None
+    left_behind: np.ndarray = None
 
 
 # ----------------------------------------------------------------------------- placement
@@ -417,6 +420,103 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
                 float(z.mean()), rep, sim, time.perf_counter() - t0, cfg.key("pile", n_targets, target_type, seed))
 
 
+# ----------------------------------------------------------------------------- left behind
+class _LeftBehind:
+    """Takes out of the simulation, during the lift and the hold, what the lifted cluster has left
+    behind for good (``ProtocolConfig.freeze_left_behind``).
+
+    The cluster is every body in a constraint island (``data.tree_island``) with a grain within
+    ``MagnetConfig.range`` below the disk face.  The rest of the pile is frozen, all at once, as
+    soon as all of it is below the rim, more than ``margin`` below the cluster's lowest body
+    centre and below anything else by as much, ``margin`` being twice the largest body's reach plus 5 mm (no contact with the
+    cluster is possible then): its geoms stop colliding (``contype = conaffinity = 0``) and its
+    bodies are held where they are (qpos and qvel reset every step).  The count cannot change
+    unless a cluster body later slides down by more than ``margin`` (frozen bodies are inside
+    the container, hence not picked; a body that falls off the cluster passes through them and
+    stays unpicked either way).  What does change: the pile left behind stops settling.  The
+    contacts of the left-behind pile were most of a hold step's cost.
+    """
+
+    def __init__(self, scene: Scene, data, ext: np.ndarray):
+        m = scene.model
+        self.scene, self.m = scene, m
+        cfg = scene.cfg
+        reach = max(cfg.targets.link_length / 2 + cfg.targets.spike_length + cfg.targets.thickness,
+                    float(ext.max()) if ext.size else 0.0)
+        self.margin = 2 * reach + 0.005
+        self.rim = cfg.container.height
+        self.trees = np.arange(m.ntree)
+        self.body_tree = m.body_treeid
+        self.dyn_bodies = np.flatnonzero(m.body_treeid >= 0)
+        self.grain_trees = m.body_treeid[scene.grain_body]
+        self.geoms = [np.flatnonzero(m.body_treeid[m.geom_bodyid] == t) for t in self.trees]
+        self.frozen = np.zeros(m.ntree, bool)
+        self.contype = m.geom_contype.copy()
+        self.conaffinity = m.geom_conaffinity.copy()
+        self.body_contype = m.body_contype.copy()
+        self.body_conaffinity = m.body_conaffinity.copy()
+        self.qidx = np.zeros(0, int)
+        self.vidx = np.zeros(0, int)
+        self.q = np.zeros(0)
+
+    def update(self, d, face_z: float):
+        """Freeze what is left behind now (call every few steps, after a step)."""
+        m = self.m
+        isl = d.tree_island
+        near = d.xipos[self.scene.grain_body, 2] > face_z - self.scene.cfg.magnet.range
+        cluster = np.unique(isl[self.grain_trees[near]])
+        cluster = cluster[cluster >= 0]
+        z = d.xipos[self.dyn_bodies, 2]
+        tree = self.body_tree[self.dyn_bodies]
+        in_cluster = np.isin(isl, cluster) | np.isin(self.trees, self.grain_trees[near])
+        if not in_cluster.any():
+            return
+        z_low = z[in_cluster[tree]].min()
+        zmax = np.full(m.ntree, -np.inf)
+        zmin = np.full(m.ntree, np.inf)
+        np.maximum.at(zmax, tree, z)
+        np.minimum.at(zmin, tree, z)
+        rest = ~self.frozen & ~in_cluster
+        behind = rest & (zmax < min(self.rim, z_low - self.margin))
+        others = rest & ~behind  # e.g. a body of the cluster out of contact for a step
+        # the whole pile at once, and only with nothing else near it: a body still moving in the
+        # pile would pass through a frozen neighbour (freezing island by island changed picks)
+        if behind.any() and (not others.any() or zmin[others].min() > zmax[behind].max() + self.margin):
+            self._freeze(d, np.flatnonzero(behind))
+
+    def _freeze(self, d, trees):
+        m = self.m
+        self.frozen[trees] = True
+        g = np.concatenate([self.geoms[t] for t in trees])
+        m.geom_contype[g] = 0
+        m.geom_conaffinity[g] = 0
+        bodies = np.flatnonzero(np.isin(m.body_treeid, trees))
+        m.body_contype[bodies] = 0
+        m.body_conaffinity[bodies] = 0
+        dofs = np.concatenate([m.tree_dofadr[t] + np.arange(m.tree_dofnum[t]) for t in trees])
+        joints = np.unique(m.dof_jntid[dofs])
+        qpos = np.concatenate([m.jnt_qposadr[j] + np.arange({0: 7, 1: 4, 2: 1, 3: 1}[int(m.jnt_type[j])])
+                               for j in joints])
+        d.qvel[dofs] = 0.0
+        self.vidx = np.concatenate([self.vidx, dofs])
+        self.qidx = np.concatenate([self.qidx, qpos])
+        self.q = d.qpos[self.qidx].copy()
+
+    def hold(self, d):
+        """Keep the frozen bodies where they were frozen (call before every step)."""
+        if self.qidx.size:
+            d.qpos[self.qidx] = self.q
+            d.qvel[self.vidx] = 0.0
+
+    def restore(self):
+        """Give the (cached, reused) model its contacts back."""
+        m = self.m
+        m.geom_contype[:] = self.contype
+        m.geom_conaffinity[:] = self.conaffinity
+        m.body_contype[:] = self.body_contype
+        m.body_conaffinity[:] = self.body_conaffinity
+
+
 # ----------------------------------------------------------------------------- pick
 def picked_targets(link_pos: np.ndarray, rim_height: float, clearance: float = _PICK_CLEARANCE) -> np.ndarray:
     """The pick rule: a target is picked when *every* one of its link centres (centres of
@@ -518,6 +618,9 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     def impacting(d):
         return float(np.abs(d.qvel[gd]).max()) > cfg.solver.impact_speed
 
+    # every pick sets the iterations of its phases itself (the scene is cached and reused)
+    m.opt.iterations = cfg.solver.settle_iterations or cfg.solver.iterations
+
     times["drop"] = _run(scene, data, mon, "drop", p.drop_settle_time + t_col + 0.5, rep, until=grains_still,
                          min_time=t_min, observer=observer, fine_while=impacting)
 
@@ -590,22 +693,39 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     times["approach"] = _run(scene, data, mon, "approach", min(t_rest, t_to_contact + p.max_approach_time), rep,
                              control=approach, observer=observer)
     # --- lift
+    m.opt.iterations = cfg.solver.iterations
     z_top = cfg.container.height + mc.lift_height
     z0 = float(data.mocap_pos[mi, 2])
     if not state["on"]:  # a dwell shorter than the delay: energise now
         state["on"] = True
 
+    freezer = _LeftBehind(scene, data, ext) if p.freeze_left_behind else None
+    watch = None
+    if freezer is not None:
+        def watch(phase, sc, d):
+            freezer.update(d, float(d.mocap_pos[mi, 2]))
+            if observer is not None:
+                observer(phase, sc, d)
+
     def lift(d, t):
         z = min(z0 + mc.lift_speed * t, z_top)
         d.mocap_pos[mi, 2] = z
         apply_magnet(d, z)
-
-    times["lift"] = _run(scene, data, mon, "lift", (z_top - z0) / mc.lift_speed, rep, control=lift, observer=observer)
+        if freezer is not None:
+            freezer.hold(d)
 
     def hold(d, t):
         apply_magnet(d, z_top)
+        if freezer is not None:
+            freezer.hold(d)
 
-    times["hold"] = _run(scene, data, mon, "hold", p.hold_time, rep, control=hold, observer=observer)
+    try:
+        times["lift"] = _run(scene, data, mon, "lift", (z_top - z0) / mc.lift_speed, rep, control=lift,
+                             observer=watch or observer)
+        times["hold"] = _run(scene, data, mon, "hold", p.hold_time, rep, control=hold, observer=watch or observer)
+    finally:
+        if freezer is not None:
+            freezer.restore()
 
     # --- count (positions of the final qpos: after mj_step, xpos lags one integration)
     mujoco.mj_kinematics(m, data)
@@ -622,6 +742,8 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
         target_link_pos=links, grain_pos=gpos, rim_height=rim, contact_time=t_to_contact,
         target_qpos=data.qpos[: scene.n_target_qpos].copy(),
         final_qpos=data.qpos.copy(), final_mocap=data.mocap_pos.copy(),
+        left_behind=(freezer.frozen[m.body_treeid[scene.target_bodies[:, 0]]].copy() if freezer is not None
+                     else np.zeros(pile.n_targets, bool)),
     )
 
 
