@@ -75,8 +75,10 @@ class SolverConfig:
     #: half-thicknesses with 2 ms, i.e. they could pass through each other)
     impact_substeps: int = 4
     impact_speed: float = 0.3
-    #: PGS iterations during the drop and the approach (None: ``iterations``).  The bias of
-    #: too few iterations showed in the lift (whole nests lifted, see above)
+    #: PGS iterations during the drop and the approach (None: ``iterations``).  The bias of too
+    #: few iterations shows in the lift (whole nests lifted, see above); ``default`` settles at
+    #: 20 and lifts at 30 (spiky 50/50: +0.008 +- 0.028 against reference, 15 % less wall time
+    #: than 30 throughout; at 15, +0.025 +- 0.054 with a 23-of-50 partial nest lift)
     settle_iterations: int | None = None
 
     def __post_init__(self):
@@ -252,10 +254,11 @@ class MagnetConfig:
     #: pressed into it deeper than this: a kinematic disk would otherwise push into whatever it
     #: meets (8.5 mm into a strand trapped under it, measured)
     stop_penetration: float = 0.001
-    #: m above the highest body under the disk when the approach starts.  ``reference`` keeps
-    #: 20 mm; ``default`` and ``fast`` start 5 mm above: the disk's descent through the air costs
-    #: pile steps and changes nothing but how long the pile settles (spiky 50/50 against
-    #: reference: -0.012 +- 0.023 with 5 mm, 16 % less wall time; docs/performance.md)
+    #: m above the highest body under the disk when the approach starts.  ``default`` starts
+    #: 5 mm above: the disk's descent through the air costs pile steps and changes nothing but how
+    #: long the pile settles (spiky 50/50 against reference: -0.012 +- 0.023 with 5 mm, 16 % less
+    #: wall time; docs/performance.md).  ``fast`` keeps 20 mm: with 5 mm one pick in 20 pressed a
+    #: body 0.991 of the way through the disk (alarm 0.99), for 5 % of its time
     start_clearance: float = 0.02
 
     def __post_init__(self):
@@ -360,7 +363,8 @@ def _reference() -> WorldConfig:
 
 
 def _default() -> WorldConfig:
-    return WorldConfig(preset="default", magnet=MagnetConfig(start_clearance=0.005),
+    return WorldConfig(preset="default", solver=SolverConfig(settle_iterations=20),
+                       magnet=MagnetConfig(start_clearance=0.005),
                        protocol=ProtocolConfig(freeze_left_behind=True))
 
 
@@ -369,7 +373,6 @@ def _fast() -> WorldConfig:
         preset="fast",
         solver=SolverConfig(timestep=0.001, iterations=6),
         targets=TargetConfig(n_links=8),
-        magnet=MagnetConfig(start_clearance=0.005),
         protocol=ProtocolConfig(shake_time=0.6, settle_time=0.3, drop_settle_time=0.2, hold_time=0.15,
                                 freeze_left_behind=True),
     )

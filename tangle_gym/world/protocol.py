@@ -449,7 +449,7 @@ class _LeftBehind:
         self.body_tree = m.body_treeid
         self.dyn_bodies = np.flatnonzero(m.body_treeid >= 0)
         self.grain_trees = m.body_treeid[scene.grain_body]
-        self.geoms = [np.flatnonzero(m.body_treeid[m.geom_bodyid] == t) for t in self.trees]
+        self.geom_tree = m.body_treeid[m.geom_bodyid]
         self.frozen = np.zeros(m.ntree, bool)
         self.contype = m.geom_contype.copy()
         self.conaffinity = m.geom_conaffinity.copy()
@@ -487,7 +487,7 @@ class _LeftBehind:
     def _freeze(self, d, trees):
         m = self.m
         self.frozen[trees] = True
-        g = np.concatenate([self.geoms[t] for t in trees])
+        g = np.isin(self.geom_tree, trees)
         m.geom_contype[g] = 0
         m.geom_conaffinity[g] = 0
         bodies = np.flatnonzero(np.isin(m.body_treeid, trees))
