@@ -50,7 +50,8 @@ class SolverConfig:
     converged that the strands hold together as one network and the magnet
     lifts whole nests; spiky 50/50, 20 episodes, against ``reference``
     (0.030): 10 iterations +0.203 +- 0.143, 20 +0.060 +- 0.099, 30 +0.012 +-
-    0.033, 50 +0.015 +- 0.05 (docs/performance.md).  Hence 30 by default.  The
+    0.033, 50 +0.015 +- 0.05 (docs/performance.md).  Hence 30 by default (the ``default``
+    preset settles at 20, see ``settle_iterations``).  The
     pile's big island always uses all of them (``opt.tolerance`` 1e-5 stops
     only the small islands early: measured, not adopted).
     """
