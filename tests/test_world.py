@@ -393,5 +393,11 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
         assert getattr(getattr(ref, sub), name) == neutral
         used = ref.replace(**{sub: dataclasses.replace(getattr(ref, sub), **{name: 7 if neutral is None else True})})
         assert used.key() != ref.key()
+    # the key the reference rows in docs/data/accuracy.csv were recorded with (97 s a pick); a
+    # version bump changes every key on purpose, and then this pin moves with it
+    import tangle_gym
+
+    if tangle_gym.__version__ == "0.2.0":
+        assert ref.key() == "349df957feac6f41de30"
     with pytest.raises(ValueError):
         dataclasses.replace(CFG.solver, settle_iterations=0)

@@ -428,13 +428,17 @@ class _LeftBehind:
     The cluster is every body in a constraint island (``data.tree_island``) with a grain within
     ``MagnetConfig.range`` below the disk face.  The rest of the pile is frozen, all at once, as
     soon as all of it is below the rim, more than ``margin`` below the cluster's lowest body
-    centre and below anything else by as much, ``margin`` being twice the largest body's reach plus 5 mm (no contact with the
-    cluster is possible then): its geoms stop colliding (``contype = conaffinity = 0``) and its
+    centre and below anything else by as much, ``margin`` being twice the largest body's reach
+    plus 5 mm (no contact with the cluster is possible then): its geoms stop colliding (``contype = conaffinity = 0``) and its
     bodies are held where they are (qpos and qvel reset every step).  The count cannot change
     unless a cluster body later slides down by more than ``margin`` (frozen bodies are inside
     the container, hence not picked; a body that falls off the cluster passes through them and
     stays unpicked either way).  What does change: the pile left behind stops settling.  The
     contacts of the left-behind pile were most of a hold step's cost.
+
+    Why not MuJoCo's sleeping (``mjENBL_SLEEP``, MuJoCo 4.0.1): an island sleeps only when every
+    tree in it is still, contacts with static or mocap bodies (the disk) never wake a tree
+    (``engine_sleep.c``), and the Python bindings cannot put chosen trees to sleep.
     """
 
     def __init__(self, scene: Scene, data, ext: np.ndarray):
