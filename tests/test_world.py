@@ -28,6 +28,8 @@ def test_presets_and_bad_config():
         dataclasses.replace(CFG.magnet, strength=-1)
     with pytest.raises(ValueError):
         dataclasses.replace(CFG.targets, n_links=1)
+    with pytest.raises(ValueError, match="curl_time"):
+        dataclasses.replace(CFG.protocol, curl_time=CFG.protocol.pour_time + 0.1)
     # the cache key changes with any physical constant
     assert CFG.key("x") != CFG.replace(magnet=dataclasses.replace(CFG.magnet, strength=9.0)).key("x")
 

@@ -300,6 +300,9 @@ class ProtocolConfig:
             v = getattr(self, n)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"ProtocolConfig.{n} must be >= 0, got {v!r}")
+        if self.curl_time > self.pour_time:
+            raise ValueError(f"curl_time ({self.curl_time!r} s) must be at most pour_time ({self.pour_time!r} s): "
+                             "the strands relax into their curl during the pour")
 
 
 @dataclass(frozen=True)
