@@ -166,3 +166,16 @@ def test_runner_never_reuses_replicas_of_other_physics(tmp_path):
     assert checked_config("fast", default_config("fast").key()).preset == "fast"
     with pytest.raises(RuntimeError, match="another version"):
         checked_config("fast", default_config("default").key())
+
+
+def test_picking_grid_report_of_a_single_grain_count(tmp_path, capsys):
+    """A slice with one N_g (e.g. the 50/50 column at the paper's 10 replicas) is plotted against
+    N_c, and the trends it cannot measure say so instead of printing nan."""
+    from tangle_gym.experiments.picking_grid import report
+
+    rows = [dict(grain_type=c, target_type=tt, n_targets=50, n_grains=50, picking_ratio=0.1 * c + 0.01 * k)
+            for tt in ("spiky", "non-spiky") for c in range(5) for k in range(3)]
+    t = report(rows, tmp_path)
+    out = capsys.readouterr().out
+    assert t["N_c"] > 0.9 and "nan" not in out and "N_g: n/a" in out
+    assert (tmp_path / "picking_grid.png").stat().st_size > 1000

@@ -99,7 +99,7 @@ def report(rows, out: Path):
     print("\npaper's trends, as measured here (Spearman rho of the ratio with each factor; paper: N_c > 0, "
           "N_g > 0, N_t < 0; spiky above non-spiky except at N_t = 50):")
     for k, v in t.items():
-        print(f"  {k}: {v:+.3f}")
+        print(f"  {k}: {v:+.3f}" if np.isfinite(v) else f"  {k}: n/a (the factor or the ratio does not vary here)")
     _plot(rows, out / "picking_grid.png")
     return t
 
@@ -112,10 +112,25 @@ def _plot(rows, path):
     nts = sorted({int(r["n_targets"]) for r in rows})
     fig, axes = plt.subplots(len(tts), len(nts), figsize=(3.2 * len(nts), 2.8 * len(tts)), squeeze=False,
                              sharey=True)
+    ngs_all = sorted({int(r["n_grains"]) for r in rows})
+    types = sorted({int(r["grain_type"]) for r in rows})
     for i, tt in enumerate(tts):
         for j, nt in enumerate(nts):
             ax = axes[i][j]
-            for c in sorted({int(r["grain_type"]) for r in rows}):
+            if len(ngs_all) == 1:  # one grain count: the ratio against N_c, one marker per replica
+                for c in types:
+                    v = [float(r["picking_ratio"]) for r in rows if r["target_type"] == tt
+                         and int(r["n_targets"]) == nt and int(r["grain_type"]) == c]
+                    ax.plot(np.full(len(v), c) + np.linspace(-0.15, 0.15, len(v)), v, ".", color="0.6", ms=3)
+                    if v:
+                        ax.errorbar([c], [np.mean(v)], yerr=[np.std(v)], fmt="o", color="C0", capsize=3)
+                ax.set_title(f"{tt}, N_t = {nt}, N_g = {ngs_all[0]}", fontsize=8)
+                ax.set_xlabel("grain type N_c (grey: replicas)", fontsize=8)
+                ax.set_xticks(types)
+                if j == 0:
+                    ax.set_ylabel("Pick / N_t")
+                continue
+            for c in types:
                 ngs = sorted({int(r["n_grains"]) for r in rows})
                 m, s = [], []
                 for ng in ngs:
@@ -128,7 +143,8 @@ def _plot(rows, path):
             ax.set_xlabel("N_g", fontsize=8)
             if j == 0:
                 ax.set_ylabel("Pick / N_t")
-    axes[0][0].legend(fontsize=6)
+    if len(ngs_all) > 1:
+        axes[0][0].legend(fontsize=6)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
