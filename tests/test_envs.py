@@ -91,6 +91,8 @@ def test_reward_equals_independently_recomputed_pick():
     mujoco.mj_kinematics(sc.model, d)
     lowest = d.xipos[sc.target_bodies][..., 2].min(axis=1)
     assert r == float((lowest > rim + 0.005).sum()) == info["picked"]
+    # targets frozen in the container are counted, and none of them is picked
+    assert info["left_behind"] == int(res.left_behind.sum()) and not (res.left_behind & res.picked).any()
     assert term and not trunc
     env.close()
 
