@@ -8,6 +8,7 @@ from tangle_gym.geometry import ACRYLIC, STEEL, GrainSpec
 from tangle_gym.world import (HealthMonitor, PickParams, World, build_scene, default_config, magnet_force,
                               make_pile, picked_targets)
 from tangle_gym.world.hard_cases import HARD_CASES, run_hard_case
+from tangle_gym.world.health import HealthReport, PhaseHealth
 from tangle_gym.world.scene import GRAIN, MAGNET, STATIC, TARGET
 
 CFG = default_config("fast")
@@ -223,6 +224,12 @@ def test_pile_generation_vectorised_and_cached(tmp_path):
     p2 = w2.pile(0, "non-spiky", 6)
     assert w2.pile_misses == 0
     np.testing.assert_array_equal(p2.qpos, p1.qpos)
+    # the pile's own health report comes back from disk, phase by phase (not a summary)
+    assert [ph.to_dict() for ph in p2.health.phases] == [ph.to_dict() for ph in p1.health.phases]
+    bad = dataclasses.replace(p1, key="unhealthy", health=HealthReport(
+        [PhaseHealth("pour", penetration_exceeded=True, escaped=np.int64(2), max_penetration_ratio=np.float64(0.995))]))
+    w._save(bad)
+    assert World("fast", cache_dir=tmp_path)._load("unhealthy").health.problems == bad.health.problems
     # a different seed gives a different pile; the same seed, uncached, the same one
     assert not np.allclose(w.pile(1, "non-spiky", 6).qpos, p1.qpos)
     np.testing.assert_array_equal(make_pile(CFG, 6, "non-spiky", 0).qpos, p1.qpos)

@@ -12,6 +12,7 @@ by (targets, grains).
 """
 from __future__ import annotations
 
+import json
 import os
 from collections import OrderedDict
 from pathlib import Path
@@ -78,9 +79,11 @@ class World:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
+        phases = [{k: v for k, v in ph.to_dict().items() if k != "ok"} for ph in pile.health.phases]
         np.savez(tmp, qpos=pile.qpos, meta=np.array([pile.n_targets, pile.seed, pile.top, pile.height,
                                                      pile.sim_time, pile.wall_time]),
-                 target_type=np.array(pile.target_type), health_ok=np.array(pile.health.ok))
+                 target_type=np.array(pile.target_type), health_ok=np.array(pile.health.ok),
+                 health=np.array(json.dumps(phases, default=lambda o: o.item() if hasattr(o, "item") else str(o))))
         os.replace(tmp, path)
 
     def _load(self, key: str) -> Pile | None:
@@ -90,8 +93,12 @@ class World:
         try:
             z = np.load(path)
             n, seed, top, height, sim, wall = z["meta"]
-            health = HealthReport([PhaseHealth("cached-pile")]) if bool(z["health_ok"]) else \
-                HealthReport([PhaseHealth("cached-pile", nan=True)])
+            if "health" in z:  # the pile's own per-phase report
+                health = HealthReport([PhaseHealth(**ph) for ph in json.loads(str(z["health"]))])
+            elif bool(z["health_ok"]):  # files written before the report was stored
+                health = HealthReport([PhaseHealth("cached-pile")])
+            else:
+                health = HealthReport([PhaseHealth("cached-pile", warnings={"unhealthy (details not stored)": 1})])
             return Pile(int(n), str(z["target_type"]), int(seed), z["qpos"], float(top), float(height), health,
                         float(sim), float(wall), key)
         except Exception:  # a corrupt cache file is regenerated, never trusted
