@@ -290,7 +290,7 @@ class ProtocolConfig:
     analytic_free_fall: bool = True
     #: during the lift and the hold, freeze the part of the pile the lifted cluster has left
     #: behind for good (no contacts, held in place; see ``protocol._LeftBehind``): it cannot
-    #: change the count, and its contacts were most of a lift step's cost.  Off in
+    #: change the count, and its contacts were most of a hold step's cost.  Off in
     #: ``reference`` (the converged setting) and ``naive``
     freeze_left_behind: bool = False
 
