@@ -131,14 +131,13 @@ def _plot(rows, path):
                     ax.set_ylabel("Pick / N_t")
                 continue
             for c in types:
-                ngs = sorted({int(r["n_grains"]) for r in rows})
                 m, s = [], []
-                for ng in ngs:
+                for ng in ngs_all:
                     v = [float(r["picking_ratio"]) for r in rows if r["target_type"] == tt
                          and int(r["n_targets"]) == nt and int(r["grain_type"]) == c and int(r["n_grains"]) == ng]
                     m.append(np.mean(v) if v else np.nan)
                     s.append(np.std(v) if v else np.nan)
-                ax.errorbar(ngs, m, yerr=s, fmt="o-", ms=3, capsize=2, label=f"type {c}")
+                ax.errorbar(ngs_all, m, yerr=s, fmt="o-", ms=3, capsize=2, label=f"type {c}")
             ax.set_title(f"{tt}, N_t = {nt}", fontsize=8)
             ax.set_xlabel("N_g", fontsize=8)
             if j == 0:

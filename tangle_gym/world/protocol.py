@@ -429,8 +429,9 @@ class _LeftBehind:
     ``MagnetConfig.range`` below the disk face.  The rest of the pile is frozen, all at once, as
     soon as all of it is below the rim, more than ``margin`` below the cluster's lowest body
     centre and below anything else by as much, ``margin`` being twice the largest body's reach
-    plus 5 mm (no contact with the cluster is possible then): its geoms stop colliding (``contype = conaffinity = 0``) and its
-    bodies are held where they are (qpos and qvel reset every step).  The count cannot change
+    plus 5 mm (no contact with the cluster is possible then): its geoms stop colliding
+    (``contype = conaffinity = 0``) and its bodies are held where they are (qpos and qvel reset
+    every step).  The count cannot change
     unless a cluster body later slides down by more than ``margin`` (frozen bodies are inside
     the container, hence not picked; a body that falls off the cluster passes through them and
     stays unpicked either way).  What does change: the pile left behind stops settling.  The
@@ -441,7 +442,7 @@ class _LeftBehind:
     (``engine_sleep.c``), and the Python bindings cannot put chosen trees to sleep.
     """
 
-    def __init__(self, scene: Scene, data, ext: np.ndarray):
+    def __init__(self, scene: Scene, ext: np.ndarray):
         m = scene.model
         self.scene, self.m = scene, m
         cfg = scene.cfg
@@ -450,7 +451,6 @@ class _LeftBehind:
         self.margin = 2 * reach + 0.005
         self.rim = cfg.container.height
         self.trees = np.arange(m.ntree)
-        self.body_tree = m.body_treeid
         self.dyn_bodies = np.flatnonzero(m.body_treeid >= 0)
         self.grain_trees = m.body_treeid[scene.grain_body]
         self.geom_tree = m.body_treeid[m.geom_bodyid]
@@ -471,7 +471,7 @@ class _LeftBehind:
         cluster = np.unique(isl[self.grain_trees[near]])
         cluster = cluster[cluster >= 0]
         z = d.xipos[self.dyn_bodies, 2]
-        tree = self.body_tree[self.dyn_bodies]
+        tree = m.body_treeid[self.dyn_bodies]
         in_cluster = np.isin(isl, cluster) | np.isin(self.trees, self.grain_trees[near])
         if not in_cluster.any():
             return
@@ -703,7 +703,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     if not state["on"]:  # a dwell shorter than the delay: energise now
         state["on"] = True
 
-    freezer = _LeftBehind(scene, data, ext) if p.freeze_left_behind else None
+    freezer = _LeftBehind(scene, ext) if p.freeze_left_behind else None
     watch = None
     if freezer is not None:
         def watch(phase, sc, d):
