@@ -4,8 +4,9 @@
 
 Uses the `fast` preset and cached piles; evaluates against the scripted picker on fixed seeds
 every ``eval_every`` timesteps; saves checkpoints, the final model (``<out>/model.zip``), the
-evaluation history (``eval.json``), the wall time (``train.json``) and the learning curve
-(``learning_curve.png``: training episode returns from the Monitor logs, their moving mean,
+evaluation history (``eval.json``), the wall time (``train.json``), SB3's training log
+(``sb3_log/progress.csv``, and TensorBoard events there with ``--tensorboard``) and the learning
+curve (``learning_curve.png``: training episode returns from the Monitor logs, their moving mean,
 the deterministic evaluations, and the scripted picker on the same evaluation seeds).
 
     python -m baselines.train_ppo --plot-only --out runs/ppo    # redraw the curve of a run
@@ -64,6 +65,7 @@ def train(args: Args):
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, CallbackList
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     import tangle_gym  # noqa: F401
@@ -116,8 +118,10 @@ def train(args: Args):
 
     # 4. PPO
     model = PPO("MlpPolicy", envs, n_steps=args.n_steps, batch_size=args.batch_size,
-                learning_rate=args.learning_rate, n_epochs=args.n_epochs, seed=args.seed, device="cpu", verbose=0,
-                tensorboard_log=str(out / "tb") if args.tensorboard else None)
+                learning_rate=args.learning_rate, n_epochs=args.n_epochs, seed=args.seed, device="cpu", verbose=0)
+    # SB3's own log (losses, KL, clip fraction) in the run folder; left to itself, SB3 makes an
+    # empty /tmp/SB3-<date> folder for every run
+    model.set_logger(configure(str(out / "sb3_log"), ["csv"] + (["tensorboard"] if args.tensorboard else [])))
     callbacks = CallbackList([
         CheckpointCallback(save_freq=max(args.eval_every // args.n_envs, 1) if args.eval_every else 10**9,
                            save_path=str(out / "checkpoints")),

@@ -1,4 +1,6 @@
 import json
+import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -12,7 +14,10 @@ def test_train_smoke_save_load_and_evaluate(tmp_path):
     kw = {"preset": "fast", "n_targets_range": [4, 4], "grain_count_range": [1, 8], "pile_pool": 1}
     args = Args(env_kwargs=kw, total_timesteps=8, n_steps=4, batch_size=4, eval_every=4,
                 eval_episodes=1, out=str(tmp_path), n_envs=2, vec="subproc")
+    stray = set(Path(tempfile.gettempdir()).glob("SB3-*"))
     model, summary = train(args)
+    assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == stray  # SB3's log goes to the run folder
+    assert (tmp_path / "sb3_log" / "progress.csv").exists()
     assert (tmp_path / "model.zip").exists() and summary["timesteps"] >= 8
     hist = json.loads((tmp_path / "eval.json").read_text())
     assert {h["policy"] for h in hist} == {"scripted", "ppo"}
@@ -38,7 +43,9 @@ def test_train_with_normalized_observations_evaluates_with_the_saved_statistics(
                 progress_bar=True)
     model, _ = train(args)
     assert (tmp_path / "obs_norm.npz").exists()
-    assert list((tmp_path / "tb").rglob("events.out.tfevents.*"))  # the optional TensorBoard log
+    log = tmp_path / "sb3_log"  # SB3's log in the run folder, TensorBoard events beside it when asked
+    assert list(log.glob("events.out.tfevents.*"))
+    assert "train/approx_kl" in (log / "progress.csv").read_text().splitlines()[0]
     env = gym.make("TanglePickQuota-v0", **kw)
     pol = load_policy(str(tmp_path / "model.zip"), env.unwrapped)
     assert isinstance(pol, ObsNormalizedPolicy)
