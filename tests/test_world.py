@@ -384,12 +384,48 @@ def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_mod
     r_on = w_on.pick(pile_on, params, seed=4)
     assert r_on.left_behind.sum() >= 3  # the test would pass vacuously if nothing froze
     assert not (r_on.left_behind & r_on.picked).any()
-    assert (r_on.target_link_pos[r_on.left_behind][..., 2] < on.container.height).all()
+    assert (r_on.target_link_pos[r_on.left_behind][..., 2].min(axis=1) < on.container.height).all()
     np.testing.assert_array_equal(r_on.picked, r_off.picked)
     assert not r_off.left_behind.any()
     np.testing.assert_array_equal(scene.model.geom_contype, contype)
     assert scene.model.opt.iterations == on.solver.iterations
     assert r_on.health.ok, r_on.health.problems
+
+
+def test_left_behind_rule_on_constructed_states():
+    """The freeze rule on hand-made states: strands on the floor and one leaning on the wall
+    above the rim, the cluster (a grain under the disk) high above.  The leaning strand is left
+    behind too (before session 6 it kept the whole pile unfrozen through the hold); a strand
+    entirely above the rim is never frozen (frozen, it could count as picked)."""
+    from scipy.spatial.transform import Rotation
+
+    from tangle_gym.world.protocol import _grain_extent, _LeftBehind
+    from tangle_gym.world.scene import target_root
+
+    def state(strands):
+        sc = build_scene(CFG, [GrainSpec(4)], n_targets=len(strands), target_type="non-spiky", magnet=True)
+        m, d = sc.model, mujoco.MjData(sc.model)
+        mujoco.mj_resetData(m, d)  # ball joints at identity: straight strands
+        for i, (pos, quat) in enumerate(strands):
+            a = m.jnt_qposadr[m.body_jntadr[sc.target_bodies[i, target_root(CFG)]]]
+            d.qpos[a:a + 7] = [*pos, *quat]
+        a = sc.grain_qadr[0]
+        d.qpos[a:a + 7] = [0, 0, 0.20, 1, 0, 0, 0]
+        d.mocap_pos[sc.magnet_mocap] = [0, 0, 0.205]
+        mujoco.mj_forward(m, d)
+        fr = _LeftBehind(sc, _grain_extent(sc))
+        fr.update(d, 0.205)
+        z = d.xipos[sc.target_bodies][..., 2]
+        return fr.frozen[m.body_treeid[sc.target_bodies[:, 0]]], z
+
+    flat = [1, 0, 0, 0]
+    upright = Rotation.from_euler("y", -90, degrees=True).as_quat(scalar_first=True)  # strand along z
+    frozen, z = state([([0, -0.02, 0.002], flat), ([0, 0.02, 0.002], flat), ([0.03, 0, 0.045], upright)])
+    assert z[2].max() > CFG.container.height > z[2].min()  # the leaning strand sticks out above the rim
+    assert frozen.all()
+    frozen, z = state([([0, -0.02, 0.002], flat), ([0, 0.02, 0.002], flat), ([0, 0, 0.14], flat)])
+    assert z[2].min() > CFG.container.height
+    assert frozen.tolist() == [True, True, False]
 
 
 def test_config_fields_at_their_neutral_value_leave_the_key_alone():

@@ -427,14 +427,14 @@ class _LeftBehind:
 
     The cluster is every body in a constraint island (``data.tree_island``) with a grain within
     ``MagnetConfig.range`` below the disk face.  The rest of the pile is frozen, all at once, as
-    soon as all of it is below the rim, more than ``margin`` below the cluster's lowest body
-    centre and below anything else by as much, ``margin`` being twice the largest body's reach
-    plus 5 mm (no contact with the cluster is possible then): its geoms stop colliding
-    (``contype = conaffinity = 0``) and its bodies are held where they are (qpos and qvel reset
-    every step).  The count cannot change
-    unless a cluster body later slides down by more than ``margin`` (frozen bodies are inside
-    the container, hence not picked; a body that falls off the cluster passes through them and
-    stays unpicked either way).  What does change: the pile left behind stops settling.  The
+    soon as all of it is more than ``margin`` below the cluster's lowest body centre and below
+    anything else by as much, with a body of every frozen tree below the rim; ``margin`` is
+    twice the largest body's reach plus 5 mm (no contact with the cluster is possible then).
+    Its geoms stop colliding (``contype = conaffinity = 0``) and its bodies are held where they
+    are (qpos and qvel reset every step).  The count cannot change unless a cluster body later
+    slides down by more than ``margin`` (a frozen tree keeps a body below the rim, hence is not
+    picked; a body that falls off the cluster passes through them and stays unpicked either
+    way).  What does change: the pile left behind stops settling.  The
     contacts of the left-behind pile were most of a hold step's cost.
 
     Why not MuJoCo's sleeping (``mjENBL_SLEEP``, MuJoCo 4.0.1): an island sleeps only when every
@@ -481,7 +481,9 @@ class _LeftBehind:
         np.maximum.at(zmax, tree, z)
         np.minimum.at(zmin, tree, z)
         rest = ~self.frozen & ~in_cluster
-        behind = rest & (zmax < min(self.rim, z_low - self.margin))
+        # a tree with a body below the rim cannot be picked while frozen; one leaning on the wall may
+        # stick out above the rim (it held a whole pile unfrozen through the hold: measured)
+        behind = rest & (zmax < z_low - self.margin) & (zmin < self.rim)
         others = rest & ~behind  # e.g. a body of the cluster out of contact for a step
         # the whole pile at once, and only with nothing else near it: a body still moving in the
         # pile would pass through a frozen neighbour (freezing island by island changed picks)
