@@ -6,7 +6,8 @@ Run: python benchmarks/step_profile.py [--preset default] [--target-type non-spi
 Runs one pick with an observer that saves the state in the middle of each phase, then steps
 ``--steps`` steps from each saved state and prints ms per step, contacts, constraint rows and
 the timers (collision, J M^-1 J' projection, solver).  ``--options`` also times solver options
-one at a time (iterations, cone, islands, warm start, integrator) from the approach state.
+one at a time (iterations, cone, islands, warm start, integrator) and MuJoCo's engine thread
+pool (``mju_threadpool``, 1 and 2 threads) from the approach state.
 """
 from __future__ import annotations
 
@@ -24,8 +25,10 @@ from tangle_gym.world import PickParams, World, default_config
 T = mujoco.mjtTimer
 
 
-def _time(m, state, steps):
+def _time(m, state, steps, threads=0):
     d = mujoco.MjData(m)
+    if threads:
+        mujoco.mju_threadpool(d, threads)  # MuJoCo's engine-internal pool (collision, islands)
     d.qpos[:], d.qvel[:], d.mocap_pos[:], d.xfrc_applied[:] = state
     mujoco.mj_forward(m, d)
     for t in d.timer:
@@ -97,6 +100,9 @@ def main(argv=None):
             f(m2)
             ms = _time(m2, st, a.steps)[0]
             print(f"  {name:>16}: {ms:6.2f}  ({ms / base:.2f}x)")
+        for n in (1, 2):
+            ms = _time(m, st, a.steps, threads=n)[0]
+            print(f"  {f'thread pool {n}':>16}: {ms:6.2f}  ({ms / base:.2f}x)")
 
 
 if __name__ == "__main__":

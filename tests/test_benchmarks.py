@@ -42,3 +42,30 @@ def test_pareto_join_uses_current_rows_and_marks_the_front():
     assert s["default"]["diff"] == pytest.approx(0.05) and s["default"]["pick_s"] == pytest.approx(11)
     assert s["fast"]["diff"] == pytest.approx(0.55) and s["fast"]["n"] == 2
     assert s["reference"]["diff"] == 0.0
+
+
+def test_phase_times_runs_variants_on_the_same_piles_and_leaves_the_scene_as_it_was(capsys):
+    import mujoco
+    from phase_times import main, timed_pick
+
+    from tangle_gym.geometry import GrainSpec
+    from tangle_gym.world import PickParams, World, default_config
+
+    main(["--presets", "fast", "fast+speculative", "fast:solver.impact_substeps=1", "--nt", "3", "--ng", "2",
+          "--seeds", "1", "--pile-preset", "fast"])
+    out = capsys.readouterr().out
+    rows = [ln.split() for ln in out.splitlines() if ln.split()[:2] in (["fast", "0"], ["fast+speculative", "0"],
+                                                                       ["fast:solver.impact_substeps=1", "0"])]
+    assert len(rows) == 3 and all(float(r[3]) > 0 for r in rows)  # picked, then pick s
+    assert float(rows[2][8]) == 0.0 < float(rows[0][8])  # no impact sub-steps in the variant's drop
+    with pytest.raises(SystemExit, match="other targets"):  # a variant of the strands cannot use these piles
+        main(["--presets", "fast:targets.n_links=6", "--nt", "3", "--ng", "2", "--seeds", "1", "--pile-preset", "fast"])
+    with pytest.raises(SystemExit, match="only \\+speculative"):
+        main(["--presets", "fast+sleep", "--nt", "3", "--ng", "2", "--seeds", "1", "--pile-preset", "fast"])
+    # the speculative flag is set for that pick only: the world's cached scene is shared
+    w = World(default_config("fast"))
+    pile, params = w.pile(0, "non-spiky", 3), PickParams(GrainSpec(4), grain_count=2)
+    flags = w.scene(pile, params).model.opt.enableflags
+    assert not flags & int(mujoco.mjtEnableBit.mjENBL_SPECULATIVE)
+    timed_pick(w, pile, params, 0, speculative=True)
+    assert w.scene(pile, params).model.opt.enableflags == flags
