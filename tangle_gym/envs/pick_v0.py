@@ -57,7 +57,7 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     with ``report_wall_time=True``, since it breaks Gymnasium's exact
     determinism checks; always in ``env.unwrapped.last_wall_time``), ``health_ok`` and ``health`` (per-phase numerical
     health of the pick and the pile), ``pile_seed``, ``picked_mask``, ``left_behind`` (targets
-    frozen in the container once the lifted cluster had left them, see
+    frozen, each with a link below the rim, once the lifted cluster had left them, see
     ``ProtocolConfig.freeze_left_behind``; never picked).
 
     ## Arguments

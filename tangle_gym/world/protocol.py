@@ -127,8 +127,8 @@ class PickResult:
         grain_pos: (N_g, 3) final grain positions (m).
         rim_height: container rim height (m) used by the pick rule.
         contact_time: simulated time of full contact (s from the start of the approach).
-        left_behind: (N_t,) bool, targets frozen in the container during the lift or the hold
-            (``ProtocolConfig.freeze_left_behind``); never picked.
+        left_behind: (N_t,) bool, targets frozen (left behind, each with a link below the rim)
+            during the lift or the hold (``ProtocolConfig.freeze_left_behind``); never picked.
     """
 
     picked: np.ndarray
