@@ -38,7 +38,8 @@ def timed_pick(world: World, pile, params: PickParams, seed: int, speculative: b
     flag = int(mujoco.mjtEnableBit.mjENBL_SPECULATIVE)
     opt = scene.model.opt
     old = opt.enableflags
-    opt.enableflags = (old | flag) if speculative else (old & ~flag)
+    if speculative:
+        opt.enableflags = old | flag
     stamps, fine = [], []
     dt = world.cfg.solver.timestep
 
@@ -52,9 +53,7 @@ def timed_pick(world: World, pile, params: PickParams, seed: int, speculative: b
         r = world.pick(pile, params, seed=seed, observer=observer)
     finally:
         opt.enableflags = old  # the scene is cached and shared
-    end = {}
-    for phase, t in stamps:
-        end[phase] = t
+    end = dict(stamps)  # each phase's last timestamp
     wall, start = {}, t0
     for phase in PHASES:
         if phase in end:
