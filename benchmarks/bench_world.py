@@ -23,6 +23,9 @@ resumes where it stopped; the CSV is the raw data behind docs/performance.md):
       e % piles and pick seed e), with a 95 % confidence interval (t distribution), and the
       difference to `reference` with its 95 % interval (Welch).
 
+  Both take ``--report-only``: run nothing and print the table of the planned episodes already
+  in ``--out`` (saying how many are missing).
+
   A preset may carry changes, to probe one knob on the same episodes:
   ``default:solver.iterations=20`` or ``fast:solver.iterations=20,targets.n_links=10``
   (section.field=value, values parsed as Python literals); the row's preset column holds the
@@ -98,11 +101,13 @@ def run_episode(kind, world: World, nt, ng, grain_type, target_type, pile_seed, 
 
 
 def _episodes(args, kind, plan):
-    """Run the planned episodes (skipping those already in the CSV); return all rows of this plan."""
+    """Run the planned episodes (skipping those already in the CSV); return all rows of this plan.
+    With ``--report-only`` nothing runs: the rows of the plan already in the CSV."""
     out = Path(args.out)
     done = {_key(r): r for r in read_rows(out)}
     worlds = {}
     rows = []
+    missing = 0
     for spec in plan:
         preset = spec[0]
         if preset not in worlds:
@@ -111,12 +116,19 @@ def _episodes(args, kind, plan):
         if row_key in done:
             rows.append(done[row_key])
             continue
+        if args.report_only:
+            missing += 1
+            continue
         row = run_episode(kind, worlds[preset], *spec[1:])
         append_rows(out, FIELDS, [row])
         print("  " + ", ".join(f"{k}={row[k]}" for k in ("preset", "n_targets", "n_grains", "grain_type", "pile_seed",
                                                           "pick_seed", "n_picked", "episode_wall_s", "healthy")),
               file=sys.stderr, flush=True)
         rows.append({k: str(v) for k, v in row.items()})
+    if args.report_only:
+        print(f"report only: {len(rows)} of {len(plan)} planned episodes found in {out} ({missing} not run)")
+        if not rows:
+            raise SystemExit("nothing to report: no planned episode of this physics has been run")
     return rows
 
 
@@ -176,8 +188,9 @@ def accuracy(args):
     print(f"\ncommand: python benchmarks/bench_world.py {' '.join(sys.argv[1:])}")
     print(f"N_t={args.nt}, N_g={args.ng}, grain type {args.grain_type}, {args.target_type}; episode e: pile seed "
           f"e % {args.piles}, pick seed e")
-    by = {p: np.array([float(r["picking_ratio"]) for r in rows if r["preset"] == p]) for p in args.presets}
-    wall = {p: statistics.median(float(r["pick_wall_s"]) for r in rows if r["preset"] == p) for p in args.presets}
+    by = {p: np.array([float(r["picking_ratio"]) for r in rows if r["preset"] == p]) for p in args.presets
+          if any(r["preset"] == p for r in rows)}
+    wall = {p: statistics.median(float(r["pick_wall_s"]) for r in rows if r["preset"] == p) for p in by}
     print(f"{'preset':>9} {'n':>3} {'mean ratio':>10} {'95% CI':>8} {'diff to ref':>11} {'95% CI':>8} "
           f"{'pick s (med)':>12} {'healthy':>8}")
     ref = by.get("reference")
@@ -212,6 +225,8 @@ def main(argv=None):
     ac.add_argument("--out", default="benchmarks/results/accuracy.csv")
     for p in (sp, ac):
         p.add_argument("--cache-dir", default=None, help="on-disk pile cache (default: $TANGLE_GYM_CACHE or memory)")
+        p.add_argument("--report-only", action="store_true",
+                       help="run nothing: report the planned episodes already in --out")
     args = ap.parse_args(argv)
     {"speed": speed, "accuracy": accuracy}[args.cmd](args)
 

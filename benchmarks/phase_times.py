@@ -97,7 +97,7 @@ def main(argv=None):
         # so it gets the pile under its own key (the same state)
         pile = pile_world.pile(s, a.target_type, a.nt)
         for label, (w, spec) in worlds.items():
-            p = dataclasses.replace(pile, key=w.cfg.key("pile", pile.n_targets, pile.target_type, pile.seed))
+            p = dataclasses.replace(pile, key=w.cfg.pile_key(pile.n_targets, pile.target_type, pile.seed))
             r = timed_pick(w, p, params, s, spec)
             rows[label].append(r)
             pen = " ".join(f"{k}={v:.2f}" for k, v in r["pen"].items())

@@ -69,3 +69,23 @@ def test_phase_times_runs_variants_on_the_same_piles_and_leaves_the_scene_as_it_
     assert not flags & int(mujoco.mjtEnableBit.mjENBL_SPECULATIVE)
     timed_pick(w, pile, params, 0, speculative=True)
     assert w.scene(pile, params).model.opt.enableflags == flags
+
+
+def test_bench_world_report_only_runs_nothing(tmp_path, capsys):
+    """``--report-only`` prints the table of the planned episodes already in the CSV and runs none
+    of the missing ones (asking for a report used to run whatever the plan lacked)."""
+    from bench_world import main
+
+    out = tmp_path / "acc.csv"
+    base = ["accuracy", "--presets", "fast", "--nt", "3", "--ng", "2", "--piles", "1", "--out", str(out)]
+    main(base + ["--episodes", "2"])
+    before = out.read_text()
+    capsys.readouterr()
+    main(base + ["--episodes", "3", "--report-only"])
+    text = capsys.readouterr().out
+    assert "2 of 3 planned episodes" in text and "(1 not run)" in text
+    assert out.read_text() == before
+    assert [ln.split()[:2] for ln in text.splitlines() if ln.split()[:1] == ["fast"]] == [["fast", "2"]]
+    with pytest.raises(SystemExit, match="nothing to report"):
+        main(["speed", "--presets", "fast", "--sizes", "3,2", "--out", str(tmp_path / "none.csv"), "--report-only"])
+    assert not (tmp_path / "none.csv").exists()

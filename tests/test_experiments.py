@@ -112,6 +112,36 @@ def test_picking_grid_quick_local_resumes(tmp_path):
     assert (out / "picking_grid.png").stat().st_size > 1000
 
 
+def test_report_only_runs_nothing_and_merges_slices(tmp_path, capsys):
+    """``--report-only`` reports the finished replicas of a plan and never runs the missing ones;
+    ``--merge`` reports slices run into other folders with them (rows of other plans left out)."""
+    from tangle_gym.experiments import picking_grid
+    from tangle_gym.experiments.runner import finished_rows
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert picking_grid.main(GRID[:-1] + ["--out", str(a)]) == 0  # N_g = 5: 2 episodes
+    assert picking_grid.main(GRID[:-2] + ["10", "--out", str(b)]) == 0  # N_g = 10: 2 more
+    before = (a / "picking_grid.csv").read_text()
+    capsys.readouterr()
+    # the plan of both slices, 2 replicas: 4 of 8 found, nothing run
+    assert picking_grid.main(GRID[:2] + ["2"] + GRID[3:] + ["--out", str(a), "--report-only", "--merge",
+                                                            str(b / "picking_grid.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "4 of 8 planned replicas" in out and "4 not run" in out
+    assert (a / "picking_grid.csv").read_text() == before
+    assert "N_g=5:" in out and "N_g=10:" in out
+    fields = picking_grid.TASK_FIELDS + picking_grid.RESULT_FIELDS
+    tasks = picking_grid.plan(picking_grid.parser().parse_args(GRID[:-1]))
+    rows, missing, foreign = finished_rows(tasks, [a / "picking_grid.csv", b / "picking_grid.csv"], fields)
+    assert (len(rows), missing, foreign) == (2, 0, 2)
+    with pytest.raises(SystemExit, match="nothing to report"):
+        picking_grid.main(GRID + ["--out", str(tmp_path / "empty"), "--report-only"])
+    with pytest.raises(SystemExit, match="--report-only"):
+        picking_grid.main(GRID + ["--out", str(a), "--merge", str(b / "picking_grid.csv")])
+    assert not (tmp_path / "empty" / "picking_grid.csv").exists()
+
+
+
 def test_picking_grid_on_a_local_ray_instance_matches_local(tmp_path):
     pytest.importorskip("ray", reason="the ray backend needs the 'distributed' extra")
     from tangle_gym.experiments import picking_grid

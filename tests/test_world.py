@@ -378,7 +378,7 @@ def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_mod
     w_on, w_off = World(on), World(off)
     pile = w_off.pile(0, "spiky", 12)
     r_off = w_off.pick(pile, params, seed=4)
-    pile_on = dataclasses.replace(pile, key=on.key("pile", 12, "spiky", 0))
+    pile_on = dataclasses.replace(pile, key=on.pile_key(12, "spiky", 0))
     scene = w_on.scene(pile_on, params)
     contype = scene.model.geom_contype.copy()
     r_on = w_on.pick(pile_on, params, seed=4)
@@ -446,3 +446,22 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
         assert ref.key() == "349df957feac6f41de30"
     with pytest.raises(ValueError):
         dataclasses.replace(CFG.solver, settle_iterations=0)
+    with pytest.raises(ValueError, match="impact_iterations"):
+        dataclasses.replace(CFG.solver, impact_iterations=0)
+
+
+def test_impact_sub_steps_run_their_own_iterations_and_give_the_phase_its_own_back():
+    """``SolverConfig.impact_iterations`` (a probe, not used by the presets: docs/performance.md)
+    holds in the impact sub-steps of the drop only; the cached scene gets its iterations back."""
+    cfg = CFG.replace(solver=dataclasses.replace(CFG.solver, impact_iterations=3, settle_iterations=9))
+    w = World(cfg)
+    pile, params = w.pile(0, "non-spiky", 3), PickParams(GrainSpec(4), grain_count=4)
+    seen = set()
+
+    def obs(phase, sc, d):
+        seen.add((phase, sc.model.opt.timestep < cfg.solver.timestep, sc.model.opt.iterations))
+
+    w.pick(pile, params, seed=0, observer=obs)
+    assert ("drop", True, 3) in seen and ("drop", False, 9) in seen
+    assert {it for ph, fine, it in seen if fine} == {3}
+    assert w.scene(pile, params).model.opt.iterations == cfg.solver.iterations

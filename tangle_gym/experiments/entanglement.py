@@ -26,7 +26,7 @@ from ..geometry import GrainSpec, count_entanglements
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_power, pyplot
-from .runner import append_rows, checked_config, read_rows, run_tasks
+from .runner import add_report_only, append_rows, checked_config, collect, read_rows, sources
 
 PAPER = {"E_c": {"a": 3.5, "b": -0.44}, "E_g": {"a": 3.5, "b": 0.57}}
 TASK_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "vibrate_time", "config_key"]
@@ -120,6 +120,7 @@ def main(argv=None) -> int:
     ap.add_argument("--types", nargs="+", type=int, default=[1, 2, 3, 4])
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/entanglement")
+    add_report_only(ap)
     a = ap.parse_args(argv)
     if a.replicas < 1 or any(not 1 <= t <= 64 for t in a.types):
         ap.error("--replicas must be >= 1 and --types in 1..64 (type 0 has no corners)")
@@ -131,10 +132,10 @@ def main(argv=None) -> int:
              for c in a.types for k in range(a.replicas)]
     from functools import partial
 
-    rows = run_tasks(partial(replica, out_dir=str(out)), tasks, out / "entanglement.csv", TASK_FIELDS + RESULT_FIELDS,
-                     workers=a.workers, label="entanglement")
+    rows = collect(a, partial(replica, out_dir=str(out)), tasks, out / "entanglement.csv", TASK_FIELDS + RESULT_FIELDS,
+                   workers=a.workers, label="entanglement")
     print(f"command: python -m tangle_gym.experiments.entanglement {' '.join(sys.argv[1:] if argv is None else argv)}")
-    print(f"raw results: {out / 'entanglement.csv'} ({len(rows)} replicas, "
+    print(f"raw results: {sources(a, out / 'entanglement.csv')} ({len(rows)} replicas, "
           f"{sum(int(r['healthy']) for r in rows)} healthy); time series: {out / 'entanglement_time.csv'}")
     report(rows, out)
     return 0

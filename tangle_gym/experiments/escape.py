@@ -28,7 +28,7 @@ from ..geometry import GrainSpec
 from ..world import default_config
 from ..world.granular import hourglass_escape
 from .fitting import compare_table, fit_exponential, fit_power, pyplot
-from .runner import append_rows, checked_config, read_rows, run_tasks
+from .runner import add_report_only, append_rows, checked_config, collect, read_rows, sources
 
 PAPER = {"E.R.": {"a": 32.95, "b": -0.61}, "phi": {"a": 1.13, "b": 2.43}}
 R2_MIN = 0.95
@@ -163,6 +163,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ratios", nargs="+", type=float, default=None)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/escape")
+    add_report_only(ap)
     a = ap.parse_args(argv)
     ratios = a.ratios or ([2, 3, 4] if a.quick else [2, 2.5, 3, 3.5, 4])
     if a.replicas < 1 or any(not 1 < q < 5 for q in ratios):
@@ -173,10 +174,10 @@ def main(argv=None) -> int:
     ck = default_config(a.preset).key()  # replicas of other physics are never reused on resume
     tasks = [dict(n_corners=c, d_h_over_d_g=q, mass_g=mass, replica=k, seed=a.seed + k, preset=a.preset,
                   vibrate_time=vib, config_key=ck) for c in a.types for q in ratios for k in range(a.replicas)]
-    rows = run_tasks(partial(replica, out_dir=str(out)), tasks, out / "escape.csv", TASK_FIELDS + RESULT_FIELDS,
-                     workers=a.workers, label="escape")
+    rows = collect(a, partial(replica, out_dir=str(out)), tasks, out / "escape.csv", TASK_FIELDS + RESULT_FIELDS,
+                   workers=a.workers, label="escape")
     print(f"command: python -m tangle_gym.experiments.escape {' '.join(sys.argv[1:] if argv is None else argv)}")
-    print(f"raw results: {out / 'escape.csv'} ({len(rows)} replicas, {sum(int(r['healthy']) for r in rows)} healthy)")
+    print(f"raw results: {sources(a, out / 'escape.csv')} ({len(rows)} replicas, {sum(int(r['healthy']) for r in rows)} healthy)")
     report(rows, out)
     return 0
 

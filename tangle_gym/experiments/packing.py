@@ -30,7 +30,7 @@ from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_exponential, pyplot
-from .runner import checked_config, run_tasks
+from .runner import add_report_only, checked_config, collect, sources
 
 PAPER = {"a": 0.31, "b": -0.43}
 TASK_FIELDS = ["sweep", "n_corners", "material", "n_grains", "container_diameter", "replica", "seed", "preset",
@@ -162,14 +162,15 @@ def main(argv=None) -> int:
                     choices=["types", "materials", "mass", "ratio"])
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/packing")
+    add_report_only(ap)
     a = ap.parse_args(argv)
     if a.replicas < 1:
         ap.error("--replicas must be >= 1")
     out = Path(a.out)
-    rows = run_tasks(replica, plan(a), out / "packing.csv", TASK_FIELDS + RESULT_FIELDS, workers=a.workers,
-                     label="packing")
+    rows = collect(a, replica, plan(a), out / "packing.csv", TASK_FIELDS + RESULT_FIELDS, workers=a.workers,
+                   label="packing")
     print(f"command: python -m tangle_gym.experiments.packing {' '.join(sys.argv[1:] if argv is None else argv)}")
-    print(f"raw results: {out / 'packing.csv'} ({len(rows)} replicas, "
+    print(f"raw results: {sources(a, out / 'packing.csv')} ({len(rows)} replicas, "
           f"{sum(int(r['healthy']) for r in rows)} healthy)")
     report(rows, out)
     return 0

@@ -12,6 +12,8 @@ grain type and count, so the comparison is paired) and pick seed ``seed + k``.
 Episodes spread over local worker processes (``--backend local``) or a Ray cluster
 (``--backend ray``, the ``distributed`` extra; ``$RAY_ADDRESS`` selects the cluster); every
 finished episode is appended to ``picking_grid.csv`` at once, so a stopped run resumes.
+``--report-only`` runs nothing and reports the planned episodes already there (``--merge`` adds
+the CSVs of other runs, e.g. slices of the grid run apart).
 ``--quick``: types 0, 2, 4, N_t in {10, 20}, N_g in {10, 20}, 2 replicas.  Prints the mean and
 std of Pick/N_t per cell and the paper's trends (higher N_c and more grains pick more, more
 targets lower the ratio, spiky above non-spiky except at N_t = 50) as measured rank
@@ -29,7 +31,7 @@ from scipy import stats
 from ..geometry import GrainSpec
 from ..world import PickParams, World, default_config
 from .fitting import pyplot
-from .runner import checked_config, run_tasks
+from .runner import add_report_only, checked_config, collect, sources
 
 #: config_key: a hash of the preset's physical constants (and the package version), so that a resumed
 #: run never reuses replicas made with other physics
@@ -94,7 +96,7 @@ def report(rows, out: Path):
                          and int(r["grain_type"]) == c and int(r["n_grains"]) == ng]
                     if v:
                         cells.append(f"N_g={ng}: {np.mean(v):.3f}+-{np.std(v):.3f}")
-                print(f"    type {c}: " + "  ".join(cells))
+                print(f"    type {c}: " + ("  ".join(cells) or "not run"))
     t = trends(rows)
     print("\npaper's trends, as measured here (Spearman rho of the ratio with each factor; paper: N_c > 0, "
           "N_g > 0, N_t < 0; spiky above non-spiky except at N_t = 50):")
@@ -150,7 +152,8 @@ def _plot(rows, path):
     print(f"plot: {path}")
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The command line of the grid (``main``; ``plan`` takes its parsed arguments)."""
     ap = argparse.ArgumentParser(prog="tangle-gym picking-grid", description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--replicas", type=int, default=10)
@@ -164,6 +167,12 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--cache-dir", default=None, help="shared on-disk pile cache (default $TANGLE_GYM_CACHE)")
     ap.add_argument("--out", default="results/picking_grid")
+    add_report_only(ap, merge=True)
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = parser()
     a = ap.parse_args(argv)
     if a.replicas < 1:
         ap.error("--replicas must be >= 1")
@@ -173,10 +182,10 @@ def main(argv=None) -> int:
     from functools import partial
 
     out = Path(a.out)
-    rows = run_tasks(partial(replica, cache_dir=a.cache_dir), plan(a), out / "picking_grid.csv",
-                     TASK_FIELDS + RESULT_FIELDS, workers=a.workers, label="picking grid", backend=a.backend)
+    rows = collect(a, partial(replica, cache_dir=a.cache_dir), plan(a), out / "picking_grid.csv",
+                   TASK_FIELDS + RESULT_FIELDS, workers=a.workers, label="picking grid", backend=a.backend)
     print(f"command: python -m tangle_gym.experiments.picking_grid {' '.join(sys.argv[1:] if argv is None else argv)}")
-    print(f"raw results: {out / 'picking_grid.csv'} ({len(rows)} episodes, {sum(int(r['healthy']) for r in rows)} "
+    print(f"raw results: {sources(a, out / 'picking_grid.csv')} ({len(rows)} episodes, {sum(int(r['healthy']) for r in rows)} "
           f"healthy)")
     report(rows, out)
     return 0

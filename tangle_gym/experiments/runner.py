@@ -17,7 +17,8 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-__all__ = ["run_tasks", "read_rows", "append_rows", "checked_config"]
+__all__ = ["run_tasks", "read_rows", "append_rows", "checked_config", "finished_rows", "add_report_only", "collect",
+           "sources"]
 
 
 def read_rows(path) -> list[dict]:
@@ -53,6 +54,71 @@ def checked_config(preset: str, config_key=None):
     return cfg
 
 
+def _check_header(path: Path, fields) -> None:
+    if path.exists() and path.stat().st_size:
+        with path.open() as f:
+            header = next(csv.reader(f), [])
+        if header != list(fields):
+            raise ValueError(f"{path} has the columns {header}, this run writes {list(fields)} (an older version "
+                             "of tangle-gym, or another experiment?): move it away or give another output folder")
+
+
+def finished_rows(tasks: list[dict], csvs, fields: list[str]) -> tuple[list[dict], int, int]:
+    """The rows of ``tasks`` already in the CSVs ``csvs`` (the first CSV holding a task wins), in
+    task order, without running anything (a report of finished work).
+
+    Returns (rows, the number of tasks no CSV holds, the number of CSV rows that belong to no
+    task: other factors, or other physics by their ``config_key``).
+    """
+    found, foreign = {}, 0
+    for path in map(Path, csvs):
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such results file")
+        _check_header(path, fields)
+        wanted = {_key(t) for t in tasks}
+        for r in read_rows(path):
+            k = _key({f: r[f] for f in tasks[0]}) if tasks else ()
+            if k in wanted:
+                found.setdefault(k, r)
+            else:
+                foreign += 1
+    rows = [found[_key(t)] for t in tasks if _key(t) in found]
+    return rows, len(tasks) - len(rows), foreign
+
+
+def add_report_only(ap, merge: bool = False) -> None:
+    """The ``--report-only`` option (and ``--merge`` for experiments whose report needs only the rows)."""
+    ap.add_argument("--report-only", action="store_true",
+                    help="run nothing: report the planned replicas already in the output folder's CSV")
+    if merge:
+        ap.add_argument("--merge", nargs="+", default=[], metavar="CSV",
+                        help="with --report-only: more results CSVs of this experiment to report with it")
+
+
+def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, **run_kw) -> list[dict]:
+    """``run_tasks`` or, with ``--report-only``, the finished rows only (see :func:`finished_rows`);
+    raises SystemExit with a message when a report finds nothing to report."""
+    merge = list(getattr(a, "merge", []) or [])
+    if merge and not a.report_only:
+        raise SystemExit(f"{label}: --merge is for --report-only (a run resumes from its own CSV only)")
+    if not a.report_only:
+        return run_tasks(fn, tasks, out_csv, fields, label=label, **run_kw)
+    csvs = [p for p in [Path(out_csv)] if p.exists()] + [Path(p) for p in merge]
+    rows, missing, foreign = finished_rows(tasks, csvs, fields)
+    print(f"{label}: report only, {len(rows)} of {len(tasks)} planned replicas found in "
+          f"{', '.join(map(str, csvs)) or 'no file'}; {missing} not run; {foreign} rows of other plans or physics "
+          "left out")
+    if not rows:
+        raise SystemExit(f"{label}: nothing to report (no planned replica has been run)")
+    return rows
+
+
+def sources(a, out_csv) -> str:
+    """The results file(s) a run or a ``--report-only`` report read, for its printout."""
+    merge = list(getattr(a, "merge", []) or []) if getattr(a, "report_only", False) else []
+    return ", ".join(map(str, [out_csv, *merge]))
+
+
 def _key(task: dict) -> tuple:
     return tuple(sorted((k, str(v)) for k, v in task.items()))
 
@@ -76,12 +142,7 @@ def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     out = Path(out_csv)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if out.exists() and out.stat().st_size:
-        with out.open() as f:
-            header = next(csv.reader(f), [])
-        if header != list(fields):
-            raise ValueError(f"{out} has the columns {header}, this run writes {list(fields)} (an older version "
-                             "of tangle-gym?): move it away or give another output folder")
+    _check_header(out, fields)
     done = {}
     for r in read_rows(out):
         done[_key({k: r[k] for k in tasks[0]}) if tasks else ()] = r

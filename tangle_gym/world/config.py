@@ -81,6 +81,10 @@ class SolverConfig:
     #: 20 and lifts at 30 (spiky 50/50: +0.008 +- 0.028 against reference, 15 % less wall time
     #: than 30 throughout; at 15, +0.025 +- 0.054 with a 23-of-50 partial nest lift)
     settle_iterations: int | None = None
+    #: PGS iterations during impact sub-steps (None: the phase's own iterations).  A sub-step is
+    #: 1/impact_substeps of a step, so the contact forces change less from one to the next and
+    #: the warm-started PGS has less to do.
+    impact_iterations: int | None = None
 
     def __post_init__(self):
         _check_positive(self, "timestep", "gravity")
@@ -99,6 +103,9 @@ class SolverConfig:
         if self.settle_iterations is not None and not (isinstance(self.settle_iterations, int)
                                                        and self.settle_iterations >= 1):
             raise ValueError(f"settle_iterations must be None or a positive integer, got {self.settle_iterations!r}")
+        if self.impact_iterations is not None and not (isinstance(self.impact_iterations, int)
+                                                       and self.impact_iterations >= 1):
+            raise ValueError(f"impact_iterations must be None or a positive integer, got {self.impact_iterations!r}")
 
 
 @dataclass(frozen=True)
@@ -324,7 +331,8 @@ class HealthConfig:
 #: Fields added after their configs' results were recorded, with the value that reproduces the
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
 #: caches and result rows of configs that do not use it stay valid (tested)
-_KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None}
+_KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None,
+                ("solver", "impact_iterations"): None}
 
 
 @dataclass(frozen=True)
@@ -355,6 +363,10 @@ class WorldConfig:
                 del d[sub][name]
         blob = json.dumps([__version__, d, [str(p) for p in parts]], sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+    def pile_key(self, n_targets: int, target_type: str, seed: int) -> str:
+        """The cache key of the settled pile (seed, target type, count) of this physics."""
+        return self.key("pile", n_targets, target_type, seed)
 
 
 def _reference() -> WorldConfig:

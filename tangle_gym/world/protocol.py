@@ -296,11 +296,13 @@ def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float
     simulated time.  ``control(data, t)`` runs before every step; the health monitor, the observer,
     ``until`` and ``fine_while`` every ``_SAMPLE_EVERY`` steps.  While ``fine_while(data)`` holds, the
     step and the contacts' time constant are divided by ``SolverConfig.impact_substeps`` (stiffer
-    contacts for impacts; see that field)."""
+    contacts for impacts; see that field) and PGS runs ``SolverConfig.impact_iterations``."""
     m = scene.model
     dt0 = m.opt.timestep
     sub = scene.cfg.solver.impact_substeps if fine_while is not None else 1
     tc0 = m.geom_solref[:, 0].copy()
+    it0 = m.opt.iterations
+    it_fine = scene.cfg.solver.impact_iterations or it0
     ticks = int(round(duration / dt0)) * sub  # time in fine steps, exact integers
     monitor.begin(data, phase)
     k = tick = 0
@@ -313,6 +315,7 @@ def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float
                     fine = now
                     m.opt.timestep = dt0 / sub if fine else dt0
                     m.geom_solref[:, 0] = tc0 / sub if fine else tc0
+                    m.opt.iterations = it_fine if fine else it0
             per = 1 if fine else sub
             if control is not None:
                 control(data, tick * dt0 / sub)
@@ -334,6 +337,7 @@ def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float
     finally:
         m.opt.timestep = dt0
         m.geom_solref[:, 0] = tc0
+        m.opt.iterations = it0
     report.phases.append(monitor.end(data))
     return tick * dt0 / sub
 
@@ -417,7 +421,7 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
     mujoco.mj_kinematics(scene.model, data)
     z = data.xipos[scene.target_bodies][..., 2]
     return Pile(int(n_targets), target_type, int(seed), data.qpos[: scene.n_target_qpos].copy(), float(z.max()),
-                float(z.mean()), rep, sim, time.perf_counter() - t0, cfg.key("pile", n_targets, target_type, seed))
+                float(z.mean()), rep, sim, time.perf_counter() - t0, cfg.pile_key(n_targets, target_type, seed))
 
 
 # ----------------------------------------------------------------------------- left behind
@@ -575,7 +579,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
             steps (rendering, video); it must not modify ``data``.
     """
     t_wall = time.perf_counter()
-    if pile.key and pile.key != cfg.key("pile", pile.n_targets, pile.target_type, pile.seed):
+    if pile.key and pile.key != cfg.pile_key(pile.n_targets, pile.target_type, pile.seed):
         raise ValueError("the pile was made with another configuration than cfg")
     rng = np.random.default_rng(seed)
     scene = scene if scene is not None else pick_scene(cfg, pile, params)

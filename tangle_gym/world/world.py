@@ -53,7 +53,7 @@ class World:
     # ------------------------------------------------------------------ piles
     def pile(self, seed: int, target_type: str, n_targets: int) -> Pile:
         """The settled pile for (seed, target type, count), from a cache when possible."""
-        key = self.cfg.key("pile", n_targets, target_type, seed)
+        key = self.cfg.pile_key(n_targets, target_type, seed)
         if key in self._piles:
             self._piles.move_to_end(key)
             self.pile_hits += 1
