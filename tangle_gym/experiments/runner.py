@@ -9,6 +9,9 @@ stopped; a replica is identified by its task key (the task dict's items).  Backe
   ``$RAY_ADDRESS`` when set (a cluster: ``ray start --head`` on one node, ``ray start
   --address=...`` on the others), else starts a local Ray instance with ``workers`` CPUs.
   Set ``TANGLE_GYM_CACHE`` to a shared folder so that workers share settled piles.
+
+:func:`collect` is what the experiments' command lines call: ``run_tasks``, or with
+``--report-only`` the planned rows already on disk (:func:`finished_rows`), nothing run.
 """
 from __future__ import annotations
 
@@ -71,11 +74,11 @@ def finished_rows(tasks: list[dict], csvs, fields: list[str]) -> tuple[list[dict
     task: other factors, or other physics by their ``config_key``).
     """
     found, foreign = {}, 0
+    wanted = {_key(t) for t in tasks}
     for path in map(Path, csvs):
         if not path.exists():
             raise FileNotFoundError(f"{path}: no such results file")
         _check_header(path, fields)
-        wanted = {_key(t) for t in tasks}
         for r in read_rows(path):
             k = _key({f: r[f] for f in tasks[0]}) if tasks else ()
             if k in wanted:
