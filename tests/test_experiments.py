@@ -43,6 +43,36 @@ def test_packing_quick_mode_outputs(tmp_path):
         assert len(list(csv.DictReader(f))) == 5
 
 
+def test_packing_mass_and_ratio_sweeps_cover_every_grain_type(tmp_path, capsys):
+    """Fig. 1D and 1F are per grain type in the paper (over 60 % variation with mass for N_c = 0,
+    under 5 % for N_c = 4): the plan sweeps every type (``--types`` restricts) at equal masses,
+    and the report prints each type's variation."""
+    import argparse
+
+    from tangle_gym.experiments import packing
+    from tangle_gym.geometry import GrainSpec
+
+    a = argparse.Namespace(quick=False, replicas=1, seed=0, preset="fast", sweeps=["mass", "ratio"], types=None)
+    tasks = packing.plan(a)
+    assert {t["n_corners"] for t in tasks if t["sweep"] == "mass"} == set(range(5)) == \
+        {t["n_corners"] for t in tasks if t["sweep"] == "ratio"}
+    for c in range(5):
+        spec = GrainSpec(c, material="acrylic")
+        mass = [t for t in tasks if t["sweep"] == "mass" and t["n_corners"] == c]
+        assert [t["n_grains"] for t in mass] == [max(1, round(g / 1000 / spec.mass)) for g in (1, 5, 10, 20, 30)]
+        ratio = [t for t in tasks if t["sweep"] == "ratio" and t["n_corners"] == c]
+        assert {t["n_grains"] for t in ratio} == {800 // (c + 1)}  # the types sweep's 800 segments
+        assert [t["container_diameter"] for t in ratio] == [round(q * spec.diameter, 5) for q in (2, 3, 4, 5, 6)]
+    a.types = [0, 4]
+    assert {t["n_corners"] for t in packing.plan(a)} == {0, 4}
+    rows = [dict(sweep="mass", n_corners=c, material="acrylic", mass_g=g, d_c_over_d_g=5.0,
+                 packing_fraction=(0.3 + 0.01 * g) if c == 0 else 0.2) for c in (0, 4) for g in (1, 10, 20)]
+    packing.report(rows, tmp_path)
+    out = capsys.readouterr().out
+    assert "mass sweep, type 0" in out and "mass sweep, type 4" in out
+    assert "(max - min) / min: 61%" in out and "(max - min) / min: 0%" in out
+
+
 def test_entanglement_quick_mode_outputs(tmp_path):
     from tangle_gym.experiments import entanglement
 

@@ -9,9 +9,13 @@ vibrated for 10 s; the height G_h = 2 z_com; P.F. = V_g / (pi d_c^2 / 4 G_h).  S
 * ``types``: grain types 0..4 in acrylic (P.F. = 0.31 e^(-0.43 N_c) in the paper);
 * ``materials``: types 0..4 in wood and steel (and acrylic without the types sweep; the paper:
   no notable effect);
-* ``mass``: type 4 acrylic, granular mass 1 to 30 g in the same container (Fig. 1D);
-* ``ratio``: type 4 acrylic, container diameter 2 to 6 grain diameters (Fig. 1F), with the
-  mass of the ``types`` sweep's type-4 pile.
+* ``mass``: acrylic, granular mass 1 to 30 g in the same container, per grain type (Fig. 1D; the
+  paper: a rise from 1 to 5 g, a plateau above 20 g, over 60 % variation for N_c = 0 and under
+  5 % for N_c = 4);
+* ``ratio``: acrylic, container diameter 2 to 6 grain diameters, per grain type (Fig. 1F), with
+  the ``types`` sweep's 800 segments.
+
+``--types`` restricts every sweep to some grain types.
 
 ``--quick`` uses 200 segments and 0.5 s of vibration (minutes on 2 cores).  Outputs in
 ``--out``: ``packing.csv`` (one row per replica, resumable), ``packing.png`` and the printed
@@ -68,20 +72,24 @@ def plan(args) -> list[dict]:
             tasks.append(dict(sweep=sweep, n_corners=nc, material=mat, n_grains=int(n), container_diameter=round(dc, 5),
                               replica=k, seed=args.seed + k, preset=args.preset, vibrate_time=vib, config_key=ck))
 
+    types = sorted(set(getattr(args, "types", None) or range(5)))
     if "types" in args.sweeps:
-        for nc in range(5):
+        for nc in types:
             add("types", nc, "acrylic", n_seg // (nc + 1), d_c)
     if "materials" in args.sweeps:  # acrylic is the types sweep
         for mat in (m for m in MATERIALS if m != "acrylic" or "types" not in args.sweeps):
-            for nc in range(5):
+            for nc in types:
                 add("materials", nc, mat, n_seg // (nc + 1), d_c)
-    spec4 = GrainSpec(4, material="acrylic")
     if "mass" in args.sweeps:
-        for grams in ((1, 5, 10) if args.quick else (1, 5, 10, 20, 30)):
-            add("mass", 4, "acrylic", max(1, round(grams / 1000 / spec4.mass)), d_c)
+        for nc in types:
+            spec = GrainSpec(nc, material="acrylic")
+            for grams in ((1, 5, 10) if args.quick else (1, 5, 10, 20, 30)):
+                add("mass", nc, "acrylic", max(1, round(grams / 1000 / spec.mass)), d_c)
     if "ratio" in args.sweeps:
-        for ratio in ((2, 4, 6) if args.quick else (2, 3, 4, 5, 6)):
-            add("ratio", 4, "acrylic", n_seg // 5, ratio * spec4.diameter)
+        for nc in types:
+            spec = GrainSpec(nc, material="acrylic")
+            for ratio in ((2, 4, 6) if args.quick else (2, 3, 4, 5, 6)):
+                add("ratio", nc, "acrylic", n_seg // (nc + 1), ratio * spec.diameter)
     return tasks
 
 
@@ -107,12 +115,13 @@ def report(rows: list[dict], out: Path) -> dict:
         print()
         print(compare_table("P.F. = a exp(b N_c)", fit, PAPER))
     for sweep, xkey, label in (("mass", "mass_g", "granular mass (g)"), ("ratio", "d_c_over_d_g", "d_c / d_g")):
-        sel = [r for r in rows if r["sweep"] == sweep]
-        if sel:
+        for c in sorted({int(r["n_corners"]) for r in rows if r["sweep"] == sweep}):
+            sel = [r for r in rows if r["sweep"] == sweep and int(r["n_corners"]) == c]
             xs = sorted({float(r[xkey]) for r in sel})
-            print(f"\n{sweep} sweep (type 4): " + "  ".join(
-                f"{label} {x:g}: {np.mean([float(r['packing_fraction']) for r in sel if float(r[xkey]) == x]):.3f}"
-                for x in xs))
+            pfs = [np.mean([float(r["packing_fraction"]) for r in sel if float(r[xkey]) == x]) for x in xs]
+            print(f"\n{sweep} sweep, type {c}: " + "  ".join(f"{label} {x:g}: {v:.3f}" for x, v in zip(xs, pfs)))
+            if sweep == "mass" and len(xs) >= 2:  # the paper: over 60 % for N_c = 0, under 5 % for N_c = 4
+                print(f"  variation over the masses (max - min) / min: {(max(pfs) - min(pfs)) / min(pfs):.0%}")
     _plot(rows, fit, out / "packing.png")
     return fit
 
@@ -138,11 +147,12 @@ def _plot(rows, fit, path):
             ax.set_xlabel("number of corners N_c")
         else:
             key = "mass_g" if sweep == "mass" else "d_c_over_d_g"
-            sel = [r for r in rows if r["sweep"] == sweep]
-            xs = sorted({float(r[key]) for r in sel})
-            m = [np.mean([float(r["packing_fraction"]) for r in sel if float(r[key]) == x]) for x in xs]
-            s = [np.std([float(r["packing_fraction"]) for r in sel if float(r[key]) == x]) for x in xs]
-            ax.errorbar(xs, m, yerr=s, fmt="o-", capsize=3, label="ours, type 4 acrylic")
+            for c in sorted({int(r["n_corners"]) for r in rows if r["sweep"] == sweep}):
+                sel = [r for r in rows if r["sweep"] == sweep and int(r["n_corners"]) == c]
+                xs = sorted({float(r[key]) for r in sel})
+                m = [np.mean([float(r["packing_fraction"]) for r in sel if float(r[key]) == x]) for x in xs]
+                s = [np.std([float(r["packing_fraction"]) for r in sel if float(r[key]) == x]) for x in xs]
+                ax.errorbar(xs, m, yerr=s, fmt="o-", ms=3, capsize=3, label=f"ours, type {c} acrylic")
             ax.set_xlabel("granular mass (g)" if sweep == "mass" else "container / grain diameter")
         ax.set_ylabel("packing fraction")
         ax.legend(fontsize=7)
@@ -160,6 +170,8 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="default", choices=["fast", "default", "reference"])
     ap.add_argument("--sweeps", nargs="+", default=["types", "materials", "mass", "ratio"],
                     choices=["types", "materials", "mass", "ratio"])
+    ap.add_argument("--types", nargs="+", type=int, default=None, choices=range(5),
+                    help="grain types of every sweep (default 0..4)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/packing")
     add_report_only(ap)
