@@ -102,8 +102,9 @@ def test_pick_rule_on_constructed_states():
         picked_targets(np.zeros((3, 4)), rim)
 
 
-def test_grain_at_rest_stays():
-    sc = build_scene(CFG, [GrainSpec(4)])
+@pytest.mark.parametrize("cross_section", ["round", "beads"])
+def test_grain_at_rest_stays(cross_section):
+    sc = build_scene(CFG, [GrainSpec(4, cross_section=cross_section)])
     d = mujoco.MjData(sc.model)
     a = sc.grain_qadr[0]
     d.qpos[a:a + 3] = [0, 0, 0.00075]
@@ -114,6 +115,35 @@ def test_grain_at_rest_stays():
     h = mon.end(d)
     assert np.linalg.norm(d.qpos[a:a + 3] - [0, 0, 0.00075]) < 3e-4
     assert not h.warnings and not h.nan and np.abs(d.qvel).max() < 1e-2
+
+
+def test_bead_grains_are_sphere_chains_of_the_round_grains_mass():
+    """``cross_section="beads"``: spheres of the thickness along the centre line, at most one
+    radius apart, through every vertex, weighing what the spec says (the overlaps discounted)."""
+    from tangle_gym.world.scene import bead_centres
+
+    gs = GrainSpec(3, cross_section="beads", material="acrylic")
+    sc = build_scene(CFG, [gs, GrainSpec(3, material="acrylic")])
+    m, b = sc.model, sc.grain_body[0]
+    geoms = np.flatnonzero(m.geom_bodyid == b)
+    assert set(m.geom_type[geoms].tolist()) == {int(mujoco.mjtGeom.mjGEOM_SPHERE)}
+    assert np.allclose(m.geom_size[geoms, 0], gs.thickness / 2)
+    assert m.body_mass[b] == pytest.approx(gs.mass, rel=1e-9)
+    v = sc.grain_local_vertices[0]
+    c = bead_centres(v, gs.thickness / 2)
+    assert len(geoms) == len(c) == 1 + 4 * int(np.ceil(gs.segment_length / (gs.thickness / 2)))
+    assert np.linalg.norm(np.diff(c, axis=0), axis=1).max() <= gs.thickness / 2 + 1e-12
+    assert all(np.isclose(np.linalg.norm(c - p, axis=1), 0).any() for p in v)
+    with pytest.raises(ValueError, match="cross_section"):
+        GrainSpec(3, cross_section="bumpy")
+    # ten bead grains lying on the hourglass's upper floor make a contact per sphere and more (over
+    # 1,000): the arena holds them (MuJoCo's default one overflowed in the pour, mjWARN_CNSTRFULL,
+    # before build_scene sized it)
+    from tangle_gym.world.granular import hourglass_escape
+
+    g4 = GrainSpec(4, cross_section="beads", material="acrylic")
+    r = hourglass_escape(CFG, [g4] * 10, 5 * g4.diameter, 2 * g4.diameter, seed=0, vibrate_time=0.05)
+    assert r.health.ok, r.health.problems
 
 
 @pytest.mark.parametrize("target_type", ["non-spiky", "spiky"])

@@ -41,7 +41,7 @@ WOOD = Material("wood", density=900.0, friction=0.6, ferromagnetic=False)
 STEEL = Material("steel", density=7500.0, friction=0.3, ferromagnetic=True)
 MATERIALS = {m.name: m for m in (ACRYLIC, WOOD, STEEL)}
 
-_CROSS_SECTIONS = ("round", "square")
+_CROSS_SECTIONS = ("round", "square", "beads")
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,10 @@ class GrainSpec:
         segment_length: segment length L (m); default 10 mm.
         thickness: segment thickness (m): the diameter of a round segment or
             the side of a square one; default 1.5 mm.
-        cross_section: ``"round"`` (capsule segments) or ``"square"`` (boxes).
+        cross_section: ``"round"`` (capsule segments), ``"square"`` (boxes) or ``"beads"``
+            (each segment a chain of overlapping spheres of the thickness, centres one radius
+            apart: a round segment with a bumpy surface, bumps about 0.13 radius high, as
+            molecular-dynamics grains are often built; volume and mass are the round segment's).
         material: a :class:`Material` or the name of a preset
             (``"acrylic"``, ``"wood"``, ``"steel"``).
 
@@ -101,7 +104,7 @@ class GrainSpec:
     @property
     def segment_volume(self) -> float:
         """Volume of one segment (m^3): a cylinder (round) or square prism of length L."""
-        area = np.pi * self.thickness**2 / 4 if self.cross_section == "round" else self.thickness**2
+        area = self.thickness**2 if self.cross_section == "square" else np.pi * self.thickness**2 / 4
         return float(area * self.segment_length)
 
     @property

@@ -274,12 +274,31 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = Fal
     return bodies
 
 
+def bead_centres(v: np.ndarray, r: float) -> np.ndarray:
+    """(K, 3) sphere centres of a bead grain: along each segment of the centre line ``v`` (V, 3),
+    from vertex to vertex, at most ``r`` apart (the corner vertices once)."""
+    pts = [v[:1]]
+    for a, b in zip(v[:-1], v[1:]):
+        n = int(np.ceil(np.linalg.norm(b - a) / r))
+        pts.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(pts)
+
+
 def _add_grain(spec, cfg: WorldConfig, i: int, gs: GrainSpec):
     v2 = gs.vertices()
     v = np.column_stack([v2 - v2.mean(axis=0), np.zeros(len(v2))])
     body = spec.worldbody.add_body(name=f"g{i}")
     body.add_freejoint(name=f"g{i}_free")
     r = gs.thickness / 2
+    if gs.cross_section == "beads":
+        centres = bead_centres(v, r)
+        # the spheres overlap: scale the density so that the grain weighs what its round segments do
+        rho = gs.material.density * gs.volume / (len(centres) * 4 / 3 * np.pi * r**3)
+        for c in centres:
+            g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=c.tolist(), size=[r, 0, 0], density=rho,
+                              rgba=[0.35, 0.4, 0.5, 1])
+            _set_contact(g, GRAIN, cfg, gs.material.friction)
+        return body, v
     for k in range(len(v) - 1):
         if gs.cross_section == "round":
             g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.concatenate([v[k], v[k + 1]]).tolist(),
@@ -362,6 +381,12 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
     if magnet:
         _add_magnet(spec, cfg)
     (container or _add_container)(spec, cfg)
+    n_beads = sum(len(bead_centres(v, gs.thickness / 2)) for (_, v), gs in zip(gb, grain_specs)
+                  if gs.cross_section == "beads")
+    if n_beads:
+        # a bead grain lying on a wall makes a contact per sphere: MuJoCo's default arena (16 MB
+        # here) overflowed (mjWARN_CNSTRFULL) with 10 type-4 bead grains on a floor (measured)
+        spec.memory = int(min(64e6 + 40e3 * n_beads, 1.5e9))
 
     model = spec.compile()
     target_ids = np.array([[b.id for b in chain] for chain in tb], dtype=int).reshape(len(tb), cfg.targets.n_links)

@@ -1,0 +1,71 @@
+"""Probes of the hourglass escape discrepancy: one run per grain model, the rest as the experiment.
+
+Run: python benchmarks/escape_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
+                                       [--models round beads square "round,friction=1.0"]
+                                       [--amplitude 0.0005] [--seed 0]
+
+The experiment (``python -m tangle_gym.experiments.escape``) always uses round acrylic grains;
+this script runs the same scene (20 g of acrylic grains, both chambers 5 d_g wide, funnel
+``--ratio`` d_g, vertical vibration) for other grain models: a cross-section (``round``,
+``square``, ``beads``) with an optional friction coefficient (``beads,friction=1.0``). It prints,
+per model, the grains escaped in the first 0.5 s and in all, the R^2 of a linear N_eg(t), the
+packing fraction and the wall seconds (models of one run share the machine's load, so their
+wall times compare).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+from tangle_gym.experiments.escape import linear_r2
+from tangle_gym.geometry import GrainSpec
+from tangle_gym.world import default_config
+from tangle_gym.world.granular import hourglass_escape
+
+
+def grain(model: str, n_corners: int) -> GrainSpec:
+    """``cross_section[,friction=F]`` as an acrylic :class:`GrainSpec`."""
+    cs, *opts = model.split(",")
+    spec = GrainSpec(n_corners, material="acrylic", cross_section=cs)
+    for o in opts:
+        name, _, value = o.partition("=")
+        if name != "friction" or not value:
+            raise SystemExit(f"model options are friction=F, got {o!r} in {model!r}")
+        spec = spec.with_(material=dataclasses.replace(spec.material, friction=float(value)))
+    return spec
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--type", type=int, default=4)
+    ap.add_argument("--ratio", type=float, default=2.0, help="funnel diameter / grain diameter")
+    ap.add_argument("--time", type=float, default=10.0, help="vibration time after opening (s)")
+    ap.add_argument("--mass-g", type=float, default=20.0)
+    ap.add_argument("--preset", default="fast", choices=["fast", "default", "reference"])
+    ap.add_argument("--models", nargs="+", default=["round", "beads"])
+    ap.add_argument("--amplitude", type=float, default=0.0005, help="vibration amplitude (m), 30 Hz")
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    cfg = default_config(a.preset)
+    specs = [grain(m, a.type) for m in a.models]  # bad models fail before anything runs
+    print(f"command: python benchmarks/escape_probe.py {' '.join(sys.argv[1:] if argv is None else argv)}")
+    print(f"{'model':>22} {'grains':>6} {'by 0.5 s':>8} {'escaped':>7} {'R^2':>6} {'P.F.':>6} {'wall s':>7} healthy")
+    for model, spec in zip(a.models, specs):
+        n = max(1, int(round(a.mass_g / 1000 / spec.mass)))
+        t0 = time.perf_counter()
+        r = hourglass_escape(cfg, [spec] * n, 5 * spec.diameter, a.ratio * spec.diameter, seed=a.seed,
+                             vibrate_time=a.time, amplitude=a.amplitude)
+        wall = time.perf_counter() - t0
+        early = int(r.n_escaped[np.searchsorted(r.t, 0.5 - 1e-9)]) if r.t[-1] >= 0.5 else int(r.n_escaped[-1])
+        print(f"{model:>22} {n:>6} {early:>8} {int(r.n_escaped[-1]):>7} {linear_r2(r.t, r.n_escaped):>6.3f} "
+              f"{r.packing_fraction:>6.3f} {wall:>7.0f} {'yes' if r.health.ok else '; '.join(r.health.problems)}",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
