@@ -55,7 +55,7 @@ class GrainSpec:
             the side of a square one; default 1.5 mm.
         cross_section: ``"round"`` (capsule segments), ``"square"`` (boxes) or ``"beads"``
             (each segment a chain of overlapping spheres of the thickness, centres one radius
-            apart: a round segment with a bumpy surface, bumps about 0.13 radius high, as
+            apart: a round segment with a bumpy surface, bumps about 0.12 radius high, as
             molecular-dynamics grains are often built; volume and mass are the round segment's).
         material: a :class:`Material` or the name of a preset
             (``"acrylic"``, ``"wood"``, ``"steel"``).
@@ -103,7 +103,7 @@ class GrainSpec:
 
     @property
     def segment_volume(self) -> float:
-        """Volume of one segment (m^3): a cylinder (round) or square prism of length L."""
+        """Volume of one segment (m^3): a cylinder (round, beads) or square prism of length L."""
         area = self.thickness**2 if self.cross_section == "square" else np.pi * self.thickness**2 / 4
         return float(area * self.segment_length)
 

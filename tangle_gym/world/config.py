@@ -81,9 +81,9 @@ class SolverConfig:
     #: 20 and lifts at 30 (spiky 50/50: +0.008 +- 0.028 against reference, 15 % less wall time
     #: than 30 throughout; at 15, +0.025 +- 0.054 with a 23-of-50 partial nest lift)
     settle_iterations: int | None = None
-    #: PGS iterations during impact sub-steps (None: the phase's own iterations).  A sub-step is
-    #: 1/impact_substeps of a step, so the contact forces change less from one to the next and
-    #: the warm-started PGS has less to do.
+    #: PGS iterations during impact sub-steps (None: the phase's own iterations).  A probe, used
+    #: by no preset: at ``default``, 10 saved nothing (the grains bounce longer, so more of the
+    #: drop is sub-stepped) and 5 lifted a whole nest (docs/performance.md, session 7).
     impact_iterations: int | None = None
 
     def __post_init__(self):
