@@ -2,7 +2,7 @@
 
 Run: python benchmarks/escape_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
                                        [--models round beads square "round,friction=1.0"]
-                                       [--amplitude 0.0005] [--seed 0]
+                                       [--amplitude 0.0005] [--seed 0] [--pour-tilts 35 90]
 
 The experiment (``python -m tangle_gym.experiments.escape``) always uses round acrylic grains;
 this script runs the same scene (20 g of acrylic grains, both chambers 5 d_g wide, funnel
@@ -49,21 +49,26 @@ def main(argv=None) -> int:
     ap.add_argument("--models", nargs="+", default=["round", "beads"])
     ap.add_argument("--amplitude", type=float, default=0.0005, help="vibration amplitude (m), 30 Hz")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pour-tilts", nargs="+", type=float, default=[35.0],
+                    help="pour the grains tilted up to this from the horizontal (degrees; 90: random); "
+                         "every model runs at every tilt")
     a = ap.parse_args(argv)
     cfg = default_config(a.preset)
     specs = [grain(m, a.type) for m in a.models]  # bad models fail before anything runs
     print(f"command: python benchmarks/escape_probe.py {' '.join(sys.argv[1:] if argv is None else argv)}")
-    print(f"{'model':>22} {'grains':>6} {'by 0.5 s':>8} {'escaped':>7} {'R^2':>6} {'P.F.':>6} {'wall s':>7} healthy")
-    for model, spec in zip(a.models, specs):
-        n = max(1, int(round(a.mass_g / 1000 / spec.mass)))
-        t0 = time.perf_counter()
-        r = hourglass_escape(cfg, [spec] * n, 5 * spec.diameter, a.ratio * spec.diameter, seed=a.seed,
-                             vibrate_time=a.time, amplitude=a.amplitude)
-        wall = time.perf_counter() - t0
-        early = int(r.n_escaped[np.searchsorted(r.t, 0.5 - 1e-9)]) if r.t[-1] >= 0.5 else int(r.n_escaped[-1])
-        print(f"{model:>22} {n:>6} {early:>8} {int(r.n_escaped[-1]):>7} {linear_r2(r.t, r.n_escaped):>6.3f} "
-              f"{r.packing_fraction:>6.3f} {wall:>7.0f} {'yes' if r.health.ok else '; '.join(r.health.problems)}",
-              flush=True)
+    print(f"{'model':>22} {'tilt':>4} {'grains':>6} {'by 0.5 s':>8} {'escaped':>7} {'R^2':>6} {'P.F.':>6} "
+          f"{'wall s':>7} healthy")
+    for tilt in a.pour_tilts:
+        for model, spec in zip(a.models, specs):
+            n = max(1, int(round(a.mass_g / 1000 / spec.mass)))
+            t0 = time.perf_counter()
+            r = hourglass_escape(cfg, [spec] * n, 5 * spec.diameter, a.ratio * spec.diameter, seed=a.seed,
+                                 vibrate_time=a.time, amplitude=a.amplitude, pour_tilt_deg=tilt)
+            wall = time.perf_counter() - t0
+            early = int(r.n_escaped[np.searchsorted(r.t, 0.5 - 1e-9)]) if r.t[-1] >= 0.5 else int(r.n_escaped[-1])
+            print(f"{model:>22} {tilt:>4g} {n:>6} {early:>8} {int(r.n_escaped[-1]):>7} "
+                  f"{linear_r2(r.t, r.n_escaped):>6.3f} {r.packing_fraction:>6.3f} {wall:>7.0f} "
+                  f"{'yes' if r.health.ok else '; '.join(r.health.problems)}", flush=True)
     return 0
 
 

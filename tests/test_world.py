@@ -146,6 +146,25 @@ def test_bead_grains_are_sphere_chains_of_the_round_grains_mass():
     assert r.health.ok, r.health.problems
 
 
+def test_poured_grains_tilt_as_asked_and_do_not_overlap():
+    """``_place_grains(tilt_max_deg=...)``: up to 35 degrees by default (grain planes within
+    49 degrees of the horizontal), uniformly random orientations at 90; never overlapping."""
+    from scipy.spatial.transform import Rotation
+
+    from tangle_gym.world.protocol import _place_grains
+
+    sc = build_scene(CFG, [GrainSpec(4)] * 60)
+    for tilt, steep in ((35.0, False), (90.0, True)):
+        pos, quat = _place_grains(sc, np.random.default_rng(0), 0.01, tilt_max_deg=tilt)
+        nz = np.abs(Rotation.from_quat(quat, scalar_first=True).apply([0, 0, 1])[:, 2])  # plane normal
+        assert (nz < 0.5).any() == steep and nz.min() > (0.0 if steep else np.cos(np.deg2rad(50)))
+        d = mujoco.MjData(sc.model)
+        for i in range(len(pos)):
+            d.qpos[sc.grain_qadr[i]:sc.grain_qadr[i] + 7] = [*pos[i], *quat[i]]
+        mujoco.mj_forward(sc.model, d)
+        assert d.ncon == 0  # nothing touches: not each other, not the container, not the floor
+
+
 @pytest.mark.parametrize("target_type", ["non-spiky", "spiky"])
 def test_strand_rooted_at_middle_or_base_is_the_same_mechanics(target_type):
     """Rooting the chain at its middle link (the speed-up) changes the coordinates, not the system:

@@ -46,13 +46,13 @@ class GranularResult:
     samples: list = field(default_factory=list)
 
 
-def _pour(scene: Scene, seed: int, z_floor: float):
+def _pour(scene: Scene, seed: int, z_floor: float, tilt_max_deg: float = 35.0):
     """Place the scene's grains in a random column above ``z_floor`` and let them fall and come to
     rest.  Returns (data, monitor, report, simulated seconds)."""
     cfg = scene.cfg
     m = scene.model
     data = mujoco.MjData(m)
-    pos, quat = _place_grains(scene, np.random.default_rng(seed), z_floor + 0.002)
+    pos, quat = _place_grains(scene, np.random.default_rng(seed), z_floor + 0.002, tilt_max_deg=tilt_max_deg)
     # a tall column falls fast by itself: a blow-up is a speed above free fall from its top (+1 m/s)
     drop = max(float(pos[:, 2].max()) - z_floor, 0.0)
     v_fall = float(np.sqrt(2 * cfg.solver.gravity * drop))
@@ -80,7 +80,8 @@ def _pour(scene: Scene, seed: int, z_floor: float):
 
 def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, container_height: float, seed: int,
                      vibrate_time: float = 10.0, amplitude: float = 0.0005, frequency: float = 30.0,
-                     settle_time: float = 0.3, sample_every: float | None = None) -> GranularResult:
+                     settle_time: float = 0.3, sample_every: float | None = None,
+                     pour_tilt_deg: float = 35.0) -> GranularResult:
     """Pour ``grain_specs`` into a cylinder (inner diameter, height in m), vibrate and settle.
 
     Args:
@@ -91,6 +92,8 @@ def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, c
         amplitude, frequency: vertical vibration (m, Hz).
         settle_time: rest after the vibration (s).
         sample_every: record the grains' centre lines this often during the vibration (s).
+        pour_tilt_deg: the grains are poured with a tilt of up to this from the horizontal
+            (degrees; 90 or more: uniformly random orientations).
     """
     grain_specs = list(grain_specs)
     if not grain_specs:
@@ -108,7 +111,7 @@ def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, c
                       health=dataclasses.replace(cfg.health, world_height=max(cfg.health.world_height, 2.0)))
     scene = build_scene(cfg, grain_specs, 0, None)
     m = scene.model
-    data, mon, rep, sim = _pour(scene, seed, 0.0)
+    data, mon, rep, sim = _pour(scene, seed, 0.0, pour_tilt_deg)
     ci = scene.container_mocap
     samples = []
     state = {"next": 0.0}
@@ -157,9 +160,10 @@ class EscapeResult:
 
 def hourglass_escape(cfg: WorldConfig, grain_specs, d_c: float, d_h: float, seed: int, vibrate_time: float = 10.0,
                      amplitude: float = 0.0005, frequency: float = 30.0, sample_every: float = 0.1,
-                     chamber_height: float | None = None) -> EscapeResult:
+                     chamber_height: float | None = None, pour_tilt_deg: float = 35.0) -> EscapeResult:
     """Pour grains into the closed upper chamber of an hourglass (both chambers ``d_c`` wide,
-    funnel ``d_h``), open the funnel, vibrate vertically and count the escaped grains over time."""
+    funnel ``d_h``), open the funnel, vibrate vertically and count the escaped grains over time.
+    ``pour_tilt_deg`` as for :func:`pour_and_vibrate`."""
     from ..geometry import packing_fraction, pile_height
     from .scene import hourglass
 
@@ -179,7 +183,7 @@ def hourglass_escape(cfg: WorldConfig, grain_specs, d_c: float, d_h: float, seed
     scene = build_scene(cfg, grain_specs, 0, None, container=box)
     m = scene.model
     z_floor = box.floor_of_upper(cfg)
-    data, mon, rep, sim = _pour(scene, seed, z_floor)
+    data, mon, rep, sim = _pour(scene, seed, z_floor, pour_tilt_deg)
     mujoco.mj_kinematics(m, data)
     com = data.xipos[scene.grain_body, 2]
     upper = com > z_floor

@@ -240,12 +240,13 @@ def _grain_extent(scene: Scene) -> np.ndarray:
 
 
 def _place_grains(scene: Scene, rng: np.random.Generator, bottom: float,
-                  ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  ext: np.ndarray | None = None, tilt_max_deg: float = 35.0) -> tuple[np.ndarray, np.ndarray]:
     """Random, non-overlapping grain poses in a column whose lowest point is at ``bottom``.
 
-    Grains get uniformly random yaw and a tilt of up to 35 degrees from the
-    horizontal, in a square grid of cells inside the container; cells are
-    filled in random order layer by layer.  Returns (pos (N,3), quat (N,4)).
+    Grains get uniformly random yaw and a tilt of up to ``tilt_max_deg`` degrees from the
+    horizontal (90 or more: uniformly random orientations), in a square grid of cells inside
+    the container; cells are filled in random order layer by layer.  Returns (pos (N,3),
+    quat (N,4)).
     """
     cfg = scene.cfg
     n = scene.n_grains
@@ -257,17 +258,20 @@ def _place_grains(scene: Scene, rng: np.random.Generator, bottom: float,
     ij = ij[np.hypot(ij[:, 0], ij[:, 1]) <= max(r_avail, 0.0)]
     if len(ij) == 0:
         ij = np.zeros((1, 2))
-    tilt_max = np.deg2rad(35)
+    tilt_max = np.deg2rad(min(tilt_max_deg, 90.0))
     dz = 2 * ext.max() * np.sin(tilt_max) + 2 * max(gs.thickness for gs in scene.grain_specs) + 0.001
     n_layers = int(np.ceil(n / len(ij)))
     order = np.concatenate([rng.permutation(len(ij)) for _ in range(n_layers)])[:n]
     layer = np.arange(n) // len(ij)
     xy = ij[order] + rng.uniform(-1, 1, (n, 2)) * 0.02 * cell
     z = bottom + dz / 2 + layer * dz
-    yaw = rng.uniform(0, 2 * np.pi, n)
-    tilt = rng.uniform(-tilt_max, tilt_max, (n, 2))
-    flip = rng.choice([0, np.pi], n)
-    rot = Rotation.from_euler("zyx", np.column_stack([yaw, tilt[:, 0], tilt[:, 1] + flip]))
+    if tilt_max_deg >= 90:
+        rot = Rotation.random(n, random_state=rng)
+    else:
+        yaw = rng.uniform(0, 2 * np.pi, n)
+        tilt = rng.uniform(-tilt_max, tilt_max, (n, 2))
+        flip = rng.choice([0, np.pi], n)
+        rot = Rotation.from_euler("zyx", np.column_stack([yaw, tilt[:, 0], tilt[:, 1] + flip]))
     return np.column_stack([xy, z]), rot.as_quat(scalar_first=True)
 
 
