@@ -174,7 +174,7 @@ def main(argv=None) -> int:
                     help="grain types of every sweep (default 0..4)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/packing")
-    add_report_only(ap)
+    add_report_only(ap, merge=True)
     a = ap.parse_args(argv)
     if a.replicas < 1:
         ap.error("--replicas must be >= 1")
