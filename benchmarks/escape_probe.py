@@ -3,6 +3,7 @@
 Run: python benchmarks/escape_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
                                        [--models round beads square "round,friction=1.0"]
                                        [--amplitude 0.0005] [--seed 0] [--pour-tilts 35 90]
+                                       [--funnel-length 0.5] [--solref 0.002]
 
 The experiment (``python -m tangle_gym.experiments.escape``) always uses round acrylic grains;
 this script runs the same scene (20 g of acrylic grains, both chambers 5 d_g wide, funnel
@@ -52,8 +53,13 @@ def main(argv=None) -> int:
     ap.add_argument("--pour-tilts", nargs="+", type=float, default=[35.0],
                     help="pour the grains tilted up to this from the horizontal (degrees; 90: random); "
                          "every model runs at every tilt")
+    ap.add_argument("--funnel-length", type=float, default=None, help="in grain diameters (default 0.5)")
+    ap.add_argument("--solref", type=float, default=None,
+                    help="contact time constant (s) instead of the preset's (softer contacts: larger)")
     a = ap.parse_args(argv)
     cfg = default_config(a.preset)
+    if a.solref is not None:
+        cfg = cfg.replace(solver=dataclasses.replace(cfg.solver, solref=(a.solref, cfg.solver.solref[1])))
     specs = [grain(m, a.type) for m in a.models]  # bad models fail before anything runs
     print(f"command: python benchmarks/escape_probe.py {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"{'model':>22} {'tilt':>4} {'grains':>6} {'by 0.5 s':>8} {'escaped':>7} {'R^2':>6} {'P.F.':>6} "
@@ -63,7 +69,8 @@ def main(argv=None) -> int:
             n = max(1, int(round(a.mass_g / 1000 / spec.mass)))
             t0 = time.perf_counter()
             r = hourglass_escape(cfg, [spec] * n, 5 * spec.diameter, a.ratio * spec.diameter, seed=a.seed,
-                                 vibrate_time=a.time, amplitude=a.amplitude, pour_tilt_deg=tilt)
+                                 vibrate_time=a.time, amplitude=a.amplitude, pour_tilt_deg=tilt,
+                                 funnel_length=None if a.funnel_length is None else a.funnel_length * spec.diameter)
             wall = time.perf_counter() - t0
             early = int(r.n_escaped[np.searchsorted(r.t, 0.5 - 1e-9)]) if r.t[-1] >= 0.5 else int(r.n_escaped[-1])
             print(f"{model:>22} {tilt:>4g} {n:>6} {early:>8} {int(r.n_escaped[-1]):>7} "

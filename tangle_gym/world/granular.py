@@ -160,10 +160,12 @@ class EscapeResult:
 
 def hourglass_escape(cfg: WorldConfig, grain_specs, d_c: float, d_h: float, seed: int, vibrate_time: float = 10.0,
                      amplitude: float = 0.0005, frequency: float = 30.0, sample_every: float = 0.1,
-                     chamber_height: float | None = None, pour_tilt_deg: float = 35.0) -> EscapeResult:
+                     chamber_height: float | None = None, pour_tilt_deg: float = 35.0,
+                     funnel_length: float | None = None) -> EscapeResult:
     """Pour grains into the closed upper chamber of an hourglass (both chambers ``d_c`` wide,
-    funnel ``d_h``), open the funnel, vibrate vertically and count the escaped grains over time.
-    ``pour_tilt_deg`` as for :func:`pour_and_vibrate`."""
+    funnel ``d_h``, ``funnel_length`` long: default half the largest grain diameter), open the
+    funnel, vibrate vertically and count the escaped grains over time.  ``pour_tilt_deg`` as
+    for :func:`pour_and_vibrate`."""
     from ..geometry import packing_fraction, pile_height
     from .scene import hourglass
 
@@ -177,7 +179,7 @@ def hourglass_escape(cfg: WorldConfig, grain_specs, d_c: float, d_h: float, seed
     t0 = time.perf_counter()
     d_g = max(gs.diameter for gs in grain_specs)
     h = chamber_height if chamber_height is not None else max(0.1, 8 * d_g)
-    box = hourglass(d_c, d_h, h, h, 0.5 * d_g)
+    box = hourglass(d_c, d_h, h, h, 0.5 * d_g if funnel_length is None else float(funnel_length))
     cfg = cfg.replace(container=dataclasses.replace(cfg.container, diameter=float(d_c), height=float(2 * h)),
                       health=dataclasses.replace(cfg.health, world_height=max(cfg.health.world_height, 3.0)))
     scene = build_scene(cfg, grain_specs, 0, None, container=box)
