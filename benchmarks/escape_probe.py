@@ -3,7 +3,7 @@
 Run: python benchmarks/escape_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
                                        [--models round beads square "round,friction=1.0"]
                                        [--amplitude 0.0005] [--seed 0] [--pour-tilts 35 90]
-                                       [--funnel-length 0.5] [--solref 0.002]
+                                       [--funnel-length 0.5] [--solref 0.002] [--rolling 1e-4]
 
 The experiment (``python -m tangle_gym.experiments.escape``) always uses round acrylic grains;
 this script runs the same scene (20 g of acrylic grains, both chambers 5 d_g wide, funnel
@@ -40,6 +40,23 @@ def grain(model: str, n_corners: int) -> GrainSpec:
     return spec
 
 
+def _with_rolling_friction(rolling: float) -> None:
+    """Grain contacts with MuJoCo's torsional and rolling friction (condim 6; a pair's condim is
+    the larger of its geoms'), for this process: the world has no such knob (capsules roll
+    freely there, condim 3)."""
+    from tangle_gym.world import scene
+
+    plain = scene._set_contact
+
+    def set_contact(geom, group, cfg, friction):
+        plain(geom, group, cfg, friction)
+        if group == scene.GRAIN:
+            geom.condim = 6
+            geom.friction = [friction, 0.005, rolling]
+
+    scene._set_contact = set_contact
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--type", type=int, default=4)
@@ -56,7 +73,12 @@ def main(argv=None) -> int:
     ap.add_argument("--funnel-length", type=float, default=None, help="in grain diameters (default 0.5)")
     ap.add_argument("--solref", type=float, default=None,
                     help="contact time constant (s) instead of the preset's (softer contacts: larger)")
+    ap.add_argument("--rolling", type=float, default=None,
+                    help="give the grains torsional and rolling friction (condim 6; this rolling length in m, "
+                         "torsional 0.005): a probe that wraps the scene builder's contact setter")
     a = ap.parse_args(argv)
+    if a.rolling is not None:
+        _with_rolling_friction(a.rolling)
     cfg = default_config(a.preset)
     if a.solref is not None:
         cfg = cfg.replace(solver=dataclasses.replace(cfg.solver, solref=(a.solref, cfg.solver.solref[1])))
