@@ -3,7 +3,7 @@
 Run: python benchmarks/escape_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
                                        [--models round beads square "round,friction=1.0"]
                                        [--amplitude 0.0005] [--seed 0] [--pour-tilts 35 90]
-                                       [--funnel-length 0.5] [--solref 0.002] [--rolling 1e-4]
+                                       [--funnel-length 0.5] [--solref 0.002] [--rolling 1e-4] [--torsional 0.005]
 
 The experiment (``python -m tangle_gym.experiments.escape``) always uses round acrylic grains;
 this script runs the same scene (20 g of acrylic grains, both chambers 5 d_g wide, funnel
@@ -40,7 +40,7 @@ def grain(model: str, n_corners: int) -> GrainSpec:
     return spec
 
 
-def _with_rolling_friction(rolling: float) -> None:
+def _with_rolling_friction(rolling: float, torsional: float) -> None:
     """Grain contacts with MuJoCo's torsional and rolling friction (condim 6; a pair's condim is
     the larger of its geoms'), for this process: the world has no such knob (capsules roll
     freely there, condim 3)."""
@@ -52,7 +52,7 @@ def _with_rolling_friction(rolling: float) -> None:
         plain(geom, group, cfg, friction)
         if group == scene.GRAIN:
             geom.condim = 6
-            geom.friction = [friction, 0.005, rolling]
+            geom.friction = [friction, torsional, rolling]
 
     scene._set_contact = set_contact
 
@@ -74,11 +74,12 @@ def main(argv=None) -> int:
     ap.add_argument("--solref", type=float, default=None,
                     help="contact time constant (s) instead of the preset's (softer contacts: larger)")
     ap.add_argument("--rolling", type=float, default=None,
-                    help="give the grains torsional and rolling friction (condim 6; this rolling length in m, "
-                         "torsional 0.005): a probe that wraps the scene builder's contact setter")
+                    help="give the grains torsional and rolling friction (condim 6; this rolling length in m): "
+                         "a probe that wraps the scene builder's contact setter")
+    ap.add_argument("--torsional", type=float, default=0.005, help="with --rolling: the torsional friction (m)")
     a = ap.parse_args(argv)
     if a.rolling is not None:
-        _with_rolling_friction(a.rolling)
+        _with_rolling_friction(a.rolling, a.torsional)
     cfg = default_config(a.preset)
     if a.solref is not None:
         cfg = cfg.replace(solver=dataclasses.replace(cfg.solver, solref=(a.solref, cfg.solver.solref[1])))
