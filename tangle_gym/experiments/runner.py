@@ -118,8 +118,10 @@ def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, **
 
 def sources(a, out_csv) -> str:
     """The results file(s) a run or a ``--report-only`` report read, for its printout."""
-    merge = list(getattr(a, "merge", []) or []) if getattr(a, "report_only", False) else []
-    return ", ".join(map(str, [out_csv, *merge]))
+    if not getattr(a, "report_only", False):
+        return str(out_csv)
+    read = [out_csv] if Path(out_csv).exists() else []
+    return ", ".join(map(str, read + list(getattr(a, "merge", []) or [])))
 
 
 def _key(task: dict) -> tuple:
