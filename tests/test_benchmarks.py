@@ -89,3 +89,20 @@ def test_bench_world_report_only_runs_nothing(tmp_path, capsys):
     with pytest.raises(SystemExit, match="nothing to report"):
         main(["speed", "--presets", "fast", "--sizes", "3,2", "--out", str(tmp_path / "none.csv"), "--report-only"])
     assert not (tmp_path / "none.csv").exists()
+
+
+def test_escape_probe_parses_grain_models_and_runs_one(capsys):
+    from escape_probe import grain, main
+
+    g = grain("beads,friction=1.0", 4)
+    assert (g.cross_section, g.material.friction, g.material.name) == ("beads", 1.0, "acrylic")
+    assert grain("square", 2).material.friction == grain("round", 2).material.friction
+    for bad in ("round,mu=1", "round,friction="):
+        with pytest.raises(SystemExit, match="friction=F"):
+            grain(bad, 4)
+    with pytest.raises(ValueError, match="cross_section"):
+        grain("bumpy", 4)
+    assert main(["--mass-g", "0.5", "--time", "0.1", "--models", "round", "square", "--pour-tilts", "35", "90"]) == 0
+    rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] in (["round"], ["square"])]
+    assert [r[:2] for r in rows] == [["round", "35"], ["square", "35"], ["round", "90"], ["square", "90"]]
+    assert all(0 <= int(r[4]) <= int(r[2]) for r in rows)  # escaped of the grains
