@@ -3,12 +3,13 @@
 Run: python benchmarks/escape_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
                                        [--models round beads square "round,friction=1.0"]
                                        [--amplitude 0.0005] [--seed 0] [--pour-tilts 35 90]
-                                       [--funnel-length 0.5] [--solref 0.002] [--rolling 1e-4] [--torsional 0.005]
+                                       [--funnel-length 0.5] [--solref 0.002]
 
 The experiment (``python -m tangle_gym.experiments.escape``) always uses round acrylic grains;
 this script runs the same scene (20 g of acrylic grains, both chambers 5 d_g wide, funnel
 ``--ratio`` d_g, vertical vibration) for other grain models: a cross-section (``round``,
-``square``, ``beads``) with an optional friction coefficient (``beads,friction=1.0``). It prints,
+``square``, ``beads``) with optional friction coefficients (``beads,friction=1.0``,
+``round,torsional=0.005,rolling=1e-4``: resistance to spinning and rolling, condim 6). It prints,
 per model, the grains escaped in the first 0.5 s and in all, the R^2 of a linear N_eg(t), the
 packing fraction and the wall seconds (models of one run share the machine's load, so their
 wall times compare).
@@ -28,33 +29,21 @@ from tangle_gym.world import default_config
 from tangle_gym.world.granular import hourglass_escape
 
 
+#: model options and the acrylic material's fields they set
+OPTIONS = {"friction": "friction", "torsional": "torsional_friction", "rolling": "rolling_friction"}
+
+
 def grain(model: str, n_corners: int) -> GrainSpec:
-    """``cross_section[,friction=F]`` as an acrylic :class:`GrainSpec`."""
+    """``cross_section[,friction=F][,torsional=T][,rolling=R]`` as an acrylic :class:`GrainSpec`
+    (torsional and rolling friction in m, MuJoCo's condim-6 coefficients; see ``Material``)."""
     cs, *opts = model.split(",")
     spec = GrainSpec(n_corners, material="acrylic", cross_section=cs)
     for o in opts:
         name, _, value = o.partition("=")
-        if name != "friction" or not value:
-            raise SystemExit(f"model options are friction=F, got {o!r} in {model!r}")
-        spec = spec.with_(material=dataclasses.replace(spec.material, friction=float(value)))
+        if name not in OPTIONS or not value:
+            raise SystemExit(f"model options are friction=F, torsional=T, rolling=R; got {o!r} in {model!r}")
+        spec = spec.with_(material=dataclasses.replace(spec.material, **{OPTIONS[name]: float(value)}))
     return spec
-
-
-def _with_rolling_friction(rolling: float, torsional: float) -> None:
-    """Grain contacts with MuJoCo's torsional and rolling friction (condim 6; a pair's condim is
-    the larger of its geoms'), for this process: the world has no such knob (capsules roll
-    freely there, condim 3)."""
-    from tangle_gym.world import scene
-
-    plain = scene._set_contact
-
-    def set_contact(geom, group, cfg, friction):
-        plain(geom, group, cfg, friction)
-        if group == scene.GRAIN:
-            geom.condim = 6
-            geom.friction = [friction, torsional, rolling]
-
-    scene._set_contact = set_contact
 
 
 def main(argv=None) -> int:
@@ -73,13 +62,7 @@ def main(argv=None) -> int:
     ap.add_argument("--funnel-length", type=float, default=None, help="in grain diameters (default 0.5)")
     ap.add_argument("--solref", type=float, default=None,
                     help="contact time constant (s) instead of the preset's (softer contacts: larger)")
-    ap.add_argument("--rolling", type=float, default=None,
-                    help="give the grains torsional and rolling friction (condim 6; this rolling length in m): "
-                         "a probe that wraps the scene builder's contact setter")
-    ap.add_argument("--torsional", type=float, default=0.005, help="with --rolling: the torsional friction (m)")
     a = ap.parse_args(argv)
-    if a.rolling is not None:
-        _with_rolling_friction(a.rolling, a.torsional)
     cfg = default_config(a.preset)
     if a.solref is not None:
         cfg = cfg.replace(solver=dataclasses.replace(cfg.solver, solref=(a.solref, cfg.solver.solref[1])))

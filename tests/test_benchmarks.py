@@ -97,6 +97,8 @@ def test_escape_probe_parses_grain_models_and_runs_one(capsys):
     g = grain("beads,friction=1.0", 4)
     assert (g.cross_section, g.material.friction, g.material.name) == ("beads", 1.0, "acrylic")
     assert grain("square", 2).material.friction == grain("round", 2).material.friction
+    g = grain("round,torsional=0.005,rolling=1e-4", 4)
+    assert (g.material.torsional_friction, g.material.rolling_friction, g.material.friction) == (0.005, 1e-4, 0.5)
     for bad in ("round,mu=1", "round,friction="):
         with pytest.raises(SystemExit, match="friction=F"):
             grain(bad, 4)

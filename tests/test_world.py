@@ -117,6 +117,25 @@ def test_grain_at_rest_stays(cross_section):
     assert not h.warnings and not h.nan and np.abs(d.qvel).max() < 1e-2
 
 
+def test_grains_with_torsional_or_rolling_friction_get_condim_6_and_nothing_else_does():
+    """Only a material with torsional or rolling friction makes condim-6 contacts, with its own
+    coefficients: every other geom leaves those components at 0, so that a pair (which takes the
+    larger of each) has the grain's."""
+    from tangle_gym.geometry import ACRYLIC
+
+    rolling = dataclasses.replace(ACRYLIC, name="rolling acrylic", rolling_friction=1e-4)
+    sc = build_scene(CFG, [GrainSpec(2, material=rolling), GrainSpec(2, material="acrylic")], n_targets=1,
+                     target_type="spiky", magnet=True)
+    m = sc.model
+    g0, g1 = (np.flatnonzero(m.geom_bodyid == b) for b in sc.grain_body)
+    assert set(m.geom_condim[g0].tolist()) == {6} and np.allclose(m.geom_friction[g0], [0.5, 0.0, 1e-4])
+    others = np.setdiff1d(np.arange(m.ngeom), g0)
+    assert set(m.geom_condim[others].tolist()) == {3} and not m.geom_friction[others, 1:].any()
+    assert len(g1) and not m.geom_friction[g1, 1:].any()
+    with pytest.raises(ValueError, match="rolling_friction"):
+        dataclasses.replace(ACRYLIC, rolling_friction=-1.0)
+
+
 def test_bead_grains_are_sphere_chains_of_the_round_grains_mass():
     """``cross_section="beads"``: spheres of the thickness along the centre line, at most one
     radius apart, through every vertex, weighing what the spec says (the overlaps discounted)."""

@@ -19,18 +19,26 @@ class Material:
         density: kg/m^3.
         friction: Coulomb sliding friction coefficient (dimensionless).
         ferromagnetic: whether an energised electromagnet pulls the grain.
+        torsional_friction, rolling_friction: resistance to spinning about the contact normal
+            and to rolling (m; MuJoCo's condim-6 coefficients).  Both 0 (the default, every
+            preset and experiment): sliding friction only (condim 3), so a round segment rolls
+            freely.  A probe of the hourglass discrepancy (docs/reproduction.md, section 3).
     """
 
     name: str
     density: float
     friction: float
     ferromagnetic: bool
+    torsional_friction: float = 0.0
+    rolling_friction: float = 0.0
 
     def __post_init__(self):
         if not (np.isfinite(self.density) and self.density > 0):
             raise ValueError(f"density must be positive (kg/m^3), got {self.density!r}")
-        if not (np.isfinite(self.friction) and self.friction >= 0):
-            raise ValueError(f"friction must be non-negative, got {self.friction!r}")
+        for name in ("friction", "torsional_friction", "rolling_friction"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be non-negative, got {v!r}")
 
 
 # The paper gives the ranges (density 0.9 to 7.5 g/cm^3, friction 0.3 to 0.6)

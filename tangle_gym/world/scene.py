@@ -109,14 +109,18 @@ class Scene:
         return np.array([s.material.ferromagnetic for s in self.grain_specs], dtype=bool)
 
 
-def _set_contact(geom, group: int, cfg: WorldConfig, friction: float):
+def _set_contact(geom, group: int, cfg: WorldConfig, friction: float, torsional: float = 0.0, rolling: float = 0.0):
     if cfg.solver.contact_filter:
         geom.contype = group
         geom.conaffinity = _AFFINITY[group]
     else:  # naive build: everything collides with everything
         geom.contype = geom.conaffinity = 1
-    geom.condim = 3
-    geom.friction = [friction, 0.005, 0.0001]
+    # condim 3 (sliding friction only) unless asked for torsional or rolling friction; a pair
+    # takes the larger condim and, component by component, the larger friction of its two geoms,
+    # so the unused components are 0 here (MuJoCo's defaults, 0.005 and 0.0001 m, would add
+    # themselves to the pairs of a condim-6 grain)
+    geom.condim = 6 if torsional or rolling else 3
+    geom.friction = [friction, torsional, rolling]
     geom.solref = list(cfg.solver.solref)
     geom.solimp = list(cfg.solver.solimp)
     geom.margin = cfg.solver.margin
@@ -274,6 +278,11 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = Fal
     return bodies
 
 
+def _grain_friction(gs: GrainSpec) -> tuple:
+    m = gs.material
+    return m.friction, m.torsional_friction, m.rolling_friction
+
+
 def bead_centres(v: np.ndarray, r: float) -> np.ndarray:
     """(K, 3) sphere centres of a bead grain: along each segment of the centre line ``v`` (V, 3),
     from vertex to vertex, at most ``r`` apart (the corner vertices once)."""
@@ -297,7 +306,7 @@ def _add_grain(spec, cfg: WorldConfig, i: int, gs: GrainSpec):
         for c in centres:
             g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=c.tolist(), size=[r, 0, 0], density=rho,
                               rgba=[0.35, 0.4, 0.5, 1])
-            _set_contact(g, GRAIN, cfg, gs.material.friction)
+            _set_contact(g, GRAIN, cfg, *_grain_friction(gs))
         return body, v
     for k in range(len(v) - 1):
         if gs.cross_section == "round":
@@ -309,7 +318,7 @@ def _add_grain(spec, cfg: WorldConfig, i: int, gs: GrainSpec):
             half = [abs(d[0]) / 2 + r if abs(d[0]) > 0 else r, abs(d[1]) / 2 + r if abs(d[1]) > 0 else r, r]
             g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=mid.tolist(), size=half,
                               density=gs.material.density, rgba=[0.35, 0.4, 0.5, 1])
-        _set_contact(g, GRAIN, cfg, gs.material.friction)
+        _set_contact(g, GRAIN, cfg, *_grain_friction(gs))
     return body, v
 
 
