@@ -91,8 +91,8 @@ def test_bench_world_report_only_runs_nothing(tmp_path, capsys):
     assert not (tmp_path / "none.csv").exists()
 
 
-def test_escape_probe_parses_grain_models_and_runs_one(capsys):
-    from escape_probe import grain, main
+def test_grain_model_probe_parses_grain_models_and_runs_one(capsys):
+    from grain_model_probe import grain, main
 
     g = grain("beads,friction=1.0", 4)
     assert (g.cross_section, g.material.friction, g.material.name) == ("beads", 1.0, "acrylic")
@@ -108,3 +108,6 @@ def test_escape_probe_parses_grain_models_and_runs_one(capsys):
     rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] in (["round"], ["square"])]
     assert [r[:2] for r in rows] == [["round", "35"], ["square", "35"], ["round", "90"], ["square", "90"]]
     assert all(0 <= int(r[4]) <= int(r[2]) for r in rows)  # escaped of the grains
+    assert main(["--packing", "--time", "0.05", "--type", "4", "--models", "round"]) == 0  # 160 grains
+    row = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] == ["round"]]
+    assert row[0][2] == "160" and 0.02 < float(row[0][3]) < 0.7

@@ -1,18 +1,22 @@
-"""Probes of the hourglass escape discrepancy: one run per grain model, the rest as the experiment.
+"""Probes of the granular discrepancies (hourglass escape, packing) for other grain models.
 
-Run: python benchmarks/escape_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
+Run: python benchmarks/grain_model_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
                                        [--models round beads square "round,friction=1.0"]
                                        [--amplitude 0.0005] [--seed 0] [--pour-tilts 35 90]
-                                       [--funnel-length 0.5] [--solref 0.002]
+                                       [--funnel-length 0.5] [--solref 0.002] [--packing]
 
-The experiment (``python -m tangle_gym.experiments.escape``) always uses round acrylic grains;
-this script runs the same scene (20 g of acrylic grains, both chambers 5 d_g wide, funnel
-``--ratio`` d_g, vertical vibration) for other grain models: a cross-section (``round``,
-``square``, ``beads``) with optional friction coefficients (``beads,friction=1.0``,
-``round,torsional=0.005,rolling=1e-4``: resistance to spinning and rolling, condim 6). It prints,
-per model, the grains escaped in the first 0.5 s and in all, the R^2 of a linear N_eg(t), the
-packing fraction and the wall seconds (models of one run share the machine's load, so their
-wall times compare).
+The experiments (``python -m tangle_gym.experiments.escape`` and ``.packing``) always use round
+acrylic grains; this script runs their scenes for other grain models: a cross-section
+(``round``, ``square``, ``beads``) with optional friction coefficients (``beads,friction=1.0``,
+``round,torsional=0.005,rolling=1e-4``: resistance to spinning and rolling, condim 6).
+
+* default, the hourglass (20 g of grains, both chambers 5 d_g wide, funnel ``--ratio`` d_g,
+  vertical vibration): per model the grains escaped in the first 0.5 s and in all, the R^2 of
+  a linear N_eg(t) and the packing fraction in the upper chamber;
+* ``--packing``: the packing experiment's cylinder (800 segments, 50 mm x 100 mm, vibrated for
+  ``--time`` s): per model the packing fraction.
+
+Wall seconds are printed too (models of one run share the machine's load, so theirs compare).
 """
 from __future__ import annotations
 
@@ -26,7 +30,8 @@ import numpy as np
 from tangle_gym.experiments.escape import linear_r2
 from tangle_gym.geometry import GrainSpec
 from tangle_gym.world import default_config
-from tangle_gym.world.granular import hourglass_escape
+from tangle_gym.geometry import packing_fraction, pile_height
+from tangle_gym.world.granular import hourglass_escape, pour_and_vibrate
 
 
 #: model options and the acrylic material's fields they set
@@ -46,6 +51,21 @@ def grain(model: str, n_corners: int) -> GrainSpec:
     return spec
 
 
+def _packing(a, cfg, specs) -> int:
+    """The packing experiment's replica (``experiments/packing.py``) for each model and tilt."""
+    print(f"{'model':>22} {'tilt':>4} {'grains':>6} {'P.F.':>6} {'wall s':>7} healthy")
+    for tilt in a.pour_tilts:
+        for model, spec in zip(a.models, specs):
+            n = 800 // spec.n_segments
+            t0 = time.perf_counter()
+            r = pour_and_vibrate(cfg, [spec] * n, 0.05, 0.1, seed=a.seed, vibrate_time=a.time, amplitude=a.amplitude,
+                                 pour_tilt_deg=tilt)
+            pf = packing_fraction(n * spec.volume, 0.05, pile_height(r.com_z, floor_z=0.0))
+            print(f"{model:>22} {tilt:>4g} {n:>6} {pf:>6.3f} {time.perf_counter() - t0:>7.0f} "
+                  f"{'yes' if r.health.ok else '; '.join(r.health.problems)}", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--type", type=int, default=4)
@@ -62,12 +82,15 @@ def main(argv=None) -> int:
     ap.add_argument("--funnel-length", type=float, default=None, help="in grain diameters (default 0.5)")
     ap.add_argument("--solref", type=float, default=None,
                     help="contact time constant (s) instead of the preset's (softer contacts: larger)")
+    ap.add_argument("--packing", action="store_true", help="the packing experiment's scene, not the hourglass")
     a = ap.parse_args(argv)
     cfg = default_config(a.preset)
     if a.solref is not None:
         cfg = cfg.replace(solver=dataclasses.replace(cfg.solver, solref=(a.solref, cfg.solver.solref[1])))
     specs = [grain(m, a.type) for m in a.models]  # bad models fail before anything runs
-    print(f"command: python benchmarks/escape_probe.py {' '.join(sys.argv[1:] if argv is None else argv)}")
+    print(f"command: python benchmarks/grain_model_probe.py {' '.join(sys.argv[1:] if argv is None else argv)}")
+    if a.packing:
+        return _packing(a, cfg, specs)
     print(f"{'model':>22} {'tilt':>4} {'grains':>6} {'by 0.5 s':>8} {'escaped':>7} {'R^2':>6} {'P.F.':>6} "
           f"{'wall s':>7} healthy")
     for tilt in a.pour_tilts:
