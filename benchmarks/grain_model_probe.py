@@ -4,6 +4,7 @@ Run: python benchmarks/grain_model_probe.py [--type 4] [--ratio 2] [--time 10] [
                                        [--models round beads square "round,friction=1.0"]
                                        [--amplitude 0.0005] [--seed 0] [--pour-tilts 35 90]
                                        [--funnel-length 0.5] [--solref 0.002] [--packing]
+                                       [--pour-batch-drops 0.1]
 
 The experiments (``python -m tangle_gym.experiments.escape`` and ``.packing``) always use round
 acrylic grains; this script runs their scenes for other grain models: a cross-section
@@ -53,16 +54,19 @@ def grain(model: str, n_corners: int) -> GrainSpec:
 
 def _packing(a, cfg, specs) -> int:
     """The packing experiment's replica (``experiments/packing.py``) for each model and tilt."""
-    print(f"{'model':>22} {'tilt':>4} {'grains':>6} {'P.F.':>6} {'wall s':>7} healthy")
+    print(f"{'model':>22} {'tilt':>4} {'batch':>5} {'grains':>6} {'fastest':>7} {'P.F.':>6} {'wall s':>7} healthy")
     for tilt in a.pour_tilts:
-        for model, spec in zip(a.models, specs):
-            n = 800 // spec.n_segments
-            t0 = time.perf_counter()
-            r = pour_and_vibrate(cfg, [spec] * n, 0.05, 0.1, seed=a.seed, vibrate_time=a.time, amplitude=a.amplitude,
-                                 pour_tilt_deg=tilt)
-            pf = packing_fraction(n * spec.volume, 0.05, pile_height(r.com_z, floor_z=0.0))
-            print(f"{model:>22} {tilt:>4g} {n:>6} {pf:>6.3f} {time.perf_counter() - t0:>7.0f} "
-                  f"{'yes' if r.health.ok else '; '.join(r.health.problems)}", flush=True)
+        for bd in a.pour_batch_drops:
+            for model, spec in zip(a.models, specs):
+                n = 800 // spec.n_segments
+                t0 = time.perf_counter()
+                r = pour_and_vibrate(cfg, [spec] * n, 0.05, 0.1, seed=a.seed, vibrate_time=a.time,
+                                     amplitude=a.amplitude, pour_tilt_deg=tilt, pour_batch_drop=bd)
+                pf = packing_fraction(n * spec.volume, 0.05, pile_height(r.com_z, floor_z=0.0))
+                fastest = max(p.max_speed for p in r.health.phases if p.phase == "pour")
+                print(f"{model:>22} {tilt:>4g} {'all' if bd is None else f'{bd:g}':>5} {n:>6} {fastest:>7.2f} "
+                      f"{pf:>6.3f} {time.perf_counter() - t0:>7.0f} "
+                      f"{'yes' if r.health.ok else '; '.join(r.health.problems)}", flush=True)
     return 0
 
 
@@ -83,6 +87,9 @@ def main(argv=None) -> int:
     ap.add_argument("--solref", type=float, default=None,
                     help="contact time constant (s) instead of the preset's (softer contacts: larger)")
     ap.add_argument("--packing", action="store_true", help="the packing experiment's scene, not the hourglass")
+    ap.add_argument("--pour-batch-drops", nargs="+", type=float, default=[None],
+                    help="release the pour in batches so that no grain falls more than this (m); every model "
+                         "runs at every value (default: all at once)")
     a = ap.parse_args(argv)
     cfg = default_config(a.preset)
     if a.solref is not None:
@@ -93,12 +100,12 @@ def main(argv=None) -> int:
         return _packing(a, cfg, specs)
     print(f"{'model':>22} {'tilt':>4} {'grains':>6} {'by 0.5 s':>8} {'escaped':>7} {'R^2':>6} {'P.F.':>6} "
           f"{'wall s':>7} healthy")
-    for tilt in a.pour_tilts:
+    for tilt, bd in ((t, b) for t in a.pour_tilts for b in a.pour_batch_drops):
         for model, spec in zip(a.models, specs):
             n = max(1, int(round(a.mass_g / 1000 / spec.mass)))
             t0 = time.perf_counter()
             r = hourglass_escape(cfg, [spec] * n, 5 * spec.diameter, a.ratio * spec.diameter, seed=a.seed,
-                                 vibrate_time=a.time, amplitude=a.amplitude, pour_tilt_deg=tilt,
+                                 vibrate_time=a.time, amplitude=a.amplitude, pour_tilt_deg=tilt, pour_batch_drop=bd,
                                  funnel_length=None if a.funnel_length is None else a.funnel_length * spec.diameter)
             wall = time.perf_counter() - t0
             early = int(r.n_escaped[np.searchsorted(r.t, 0.5 - 1e-9)]) if r.t[-1] >= 0.5 else int(r.n_escaped[-1])

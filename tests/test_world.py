@@ -165,6 +165,35 @@ def test_bead_grains_are_sphere_chains_of_the_round_grains_mass():
     assert r.health.ok, r.health.problems
 
 
+def test_a_batched_pour_drops_no_grain_from_high_up_and_lands_them_all():
+    """``pour_batch_drop``: a column that reaches about 0.5 m in a narrow container (50 type-1
+    grains, 50 mm) is poured a few layers at a time: no grain falls much more than the batch
+    drop (all at once the top grains land at 3 m/s), every grain ends in the container, the
+    phases are healthy and the grains' collisions are all back on."""
+    import dataclasses as dc
+
+    from tangle_gym.world.granular import pour_and_vibrate
+
+    g = GrainSpec(1, material="acrylic")
+    fast = {}
+    for bd in (None, 0.05):
+        r = pour_and_vibrate(CFG, [g] * 50, 0.05, 0.1, seed=0, vibrate_time=0.0, settle_time=0.0, pour_batch_drop=bd)
+        assert r.health.ok, r.health.problems
+        assert (r.com_z < 0.1).all() and (r.com_z > 0).all()
+        pours = [p for p in r.health.phases if p.phase == "pour"]
+        fast[bd] = max(p.max_speed for p in pours)
+        assert len(pours) == 1 if bd is None else len(pours) >= 3
+    assert fast[None] > 2.5 and fast[0.05] < np.sqrt(2 * 9.81 * (0.05 + g.diameter)) + 0.3, fast
+    from tangle_gym.world.granular import _pour
+
+    sc = build_scene(CFG.replace(container=dc.replace(CFG.container, diameter=0.05, height=0.1)), [g] * 50)
+    contype, conaffinity = sc.model.geom_contype.copy(), sc.model.geom_conaffinity.copy()
+    data, _, rep, _ = _pour(sc, 0, 0.0, batch_drop=0.05)
+    assert len(rep.phases) >= 3  # it did pour in batches, holding the rest without collisions
+    np.testing.assert_array_equal(sc.model.geom_contype, contype)
+    np.testing.assert_array_equal(sc.model.geom_conaffinity, conaffinity)
+
+
 def test_poured_grains_tilt_as_asked_and_do_not_overlap():
     """``_place_grains(tilt_max_deg=...)``: up to 35 degrees by default (grain planes within
     49 degrees of the horizontal), uniformly random orientations at 90; never overlapping."""

@@ -46,13 +46,17 @@ class GranularResult:
     samples: list = field(default_factory=list)
 
 
-def _pour(scene: Scene, seed: int, z_floor: float, tilt_max_deg: float = 35.0):
+def _pour(scene: Scene, seed: int, z_floor: float, tilt_max_deg: float = 35.0, batch_drop: float | None = None):
     """Place the scene's grains in a random column above ``z_floor`` and let them fall and come to
-    rest.  Returns (data, monitor, report, simulated seconds)."""
+    rest.  With ``batch_drop`` (m) and a column taller than that, the column is released in
+    batches of layers (see :func:`_pour_in_batches`).  Returns (data, monitor, report, simulated
+    seconds)."""
     cfg = scene.cfg
     m = scene.model
     data = mujoco.MjData(m)
     pos, quat = _place_grains(scene, np.random.default_rng(seed), z_floor + 0.002, tilt_max_deg=tilt_max_deg)
+    if batch_drop is not None and float(pos[:, 2].max()) - z_floor > batch_drop:
+        return _pour_in_batches(scene, data, pos, quat, z_floor, batch_drop)
     # a tall column falls fast by itself: a blow-up is a speed above free fall from its top (+1 m/s)
     drop = max(float(pos[:, 2].max()) - z_floor, 0.0)
     v_fall = float(np.sqrt(2 * cfg.solver.gravity * drop))
@@ -78,10 +82,83 @@ def _pour(scene: Scene, seed: int, z_floor: float, tilt_max_deg: float = 35.0):
     return data, mon, rep, sim
 
 
+def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_floor: float, batch_drop: float):
+    """The column of :func:`_pour` released a batch of layers at a time: each batch (the lowest
+    grains left whose centres lie within ``batch_drop`` minus a grain's diameter of the lowest)
+    is moved down until its lowest possible point is 2 mm above the highest grain top already
+    poured, falls and comes to rest (a ``pour`` phase each) before the next.  Grains not yet
+    released wait without colliding, held still at the world's centre line below its ceiling.
+    No grain falls more than about ``batch_drop``."""
+    from .protocol import _grain_extent, _grain_tops
+
+    cfg = scene.cfg
+    m = scene.model
+    ext = _grain_extent(scene)
+    geoms = [np.flatnonzero(m.geom_bodyid == b) for b in scene.grain_body]
+    contype, conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+    qadr = scene.grain_qadr
+    park = np.array([0.0, 0.0, 0.9 * cfg.health.world_height])
+    v_fall = float(np.sqrt(2 * cfg.solver.gravity * (batch_drop + 2 * ext.max())))
+    if v_fall + 1.0 > cfg.health.max_speed:
+        scene.cfg = cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
+    left = list(np.argsort(pos[:, 2], kind="stable"))
+    held = np.ones(scene.n_grains, bool)
+    hold_q = np.zeros((scene.n_grains, 7))
+    for i in range(scene.n_grains):
+        hold_q[i] = [*park, 1, 0, 0, 0]
+        m.geom_contype[geoms[i]] = m.geom_conaffinity[geoms[i]] = 0
+        data.qpos[qadr[i]:qadr[i] + 7] = hold_q[i]
+    hv = np.concatenate([scene.grain_dadr[i] + np.arange(6) for i in range(scene.n_grains)])
+    hq = np.concatenate([qadr[i] + np.arange(7) for i in range(scene.n_grains)])
+    mon = HealthMonitor(scene)
+    rep = HealthReport()
+    sim = 0.0
+    top = z_floor
+    try:
+        while left:
+            z0 = pos[left[0], 2]
+            batch = [i for i in left if pos[i, 2] - z0 <= max(batch_drop - 2 * ext.max(), 0.0)] or left[:1]
+            left = left[len(batch):]
+            shift = top + 0.002 - float(min(pos[i, 2] - ext[i] for i in batch))
+            for i in batch:
+                held[i] = False
+                m.geom_contype[geoms[i]] = contype[geoms[i]]
+                m.geom_conaffinity[geoms[i]] = conaffinity[geoms[i]]
+                data.qpos[qadr[i]:qadr[i] + 3] = pos[i] + [0, 0, shift]
+                data.qpos[qadr[i] + 3:qadr[i] + 7] = quat[i]
+                data.qvel[scene.grain_dadr[i]:scene.grain_dadr[i] + 6] = 0
+            mujoco.mj_forward(m, data)
+            hqi = hq.reshape(-1, 7)[held].ravel()
+            hvi = hv.reshape(-1, 6)[held].ravel()
+            qh = data.qpos[hqi].copy()
+            moving = scene.grain_dadr[~held][:, None] + np.arange(3)
+
+            def hold(d, t, hqi=hqi, hvi=hvi, qh=qh):
+                d.qpos[hqi] = qh
+                d.qvel[hvi] = 0.0
+
+            def still(d, moving=moving):
+                return float(np.abs(d.qvel[moving]).max()) < 0.05
+
+            def impacting(d, moving=moving):
+                return float(np.abs(d.qvel[moving]).max()) > cfg.solver.impact_speed
+
+            drop = float(max(pos[i, 2] for i in batch) + shift - top)
+            t_fall = np.sqrt(2 * max(drop, 0.01) / cfg.solver.gravity)
+            sim += _run(scene, data, mon, "pour", t_fall + 1.5, rep, control=hold if held.any() else None,
+                        until=still, min_time=t_fall + 0.2, fine_while=impacting)
+            mujoco.mj_kinematics(m, data)
+            top = max(top, float(_grain_tops(scene, data)[~held].max()))
+    finally:
+        m.geom_contype[:] = contype
+        m.geom_conaffinity[:] = conaffinity
+    return data, mon, rep, sim
+
+
 def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, container_height: float, seed: int,
                      vibrate_time: float = 10.0, amplitude: float = 0.0005, frequency: float = 30.0,
                      settle_time: float = 0.3, sample_every: float | None = None,
-                     pour_tilt_deg: float = 35.0) -> GranularResult:
+                     pour_tilt_deg: float = 35.0, pour_batch_drop: float | None = None) -> GranularResult:
     """Pour ``grain_specs`` into a cylinder (inner diameter, height in m), vibrate and settle.
 
     Args:
@@ -94,6 +171,9 @@ def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, c
         sample_every: record the grains' centre lines this often during the vibration (s).
         pour_tilt_deg: the grains are poured with a tilt of up to this from the horizontal
             (degrees; 90 or more: uniformly random orientations).
+        pour_batch_drop: release the poured column in batches so that no grain falls more than
+            about this (m); None (the experiments so far): all at once, from the top of a
+            column that reaches metres in a narrow container (docs/reproduction.md, section 1).
     """
     grain_specs = list(grain_specs)
     if not grain_specs:
@@ -111,7 +191,7 @@ def pour_and_vibrate(cfg: WorldConfig, grain_specs, container_diameter: float, c
                       health=dataclasses.replace(cfg.health, world_height=max(cfg.health.world_height, 2.0)))
     scene = build_scene(cfg, grain_specs, 0, None)
     m = scene.model
-    data, mon, rep, sim = _pour(scene, seed, 0.0, pour_tilt_deg)
+    data, mon, rep, sim = _pour(scene, seed, 0.0, pour_tilt_deg, pour_batch_drop)
     ci = scene.container_mocap
     samples = []
     state = {"next": 0.0}
@@ -161,11 +241,11 @@ class EscapeResult:
 def hourglass_escape(cfg: WorldConfig, grain_specs, d_c: float, d_h: float, seed: int, vibrate_time: float = 10.0,
                      amplitude: float = 0.0005, frequency: float = 30.0, sample_every: float = 0.1,
                      chamber_height: float | None = None, pour_tilt_deg: float = 35.0,
-                     funnel_length: float | None = None) -> EscapeResult:
+                     funnel_length: float | None = None, pour_batch_drop: float | None = None) -> EscapeResult:
     """Pour grains into the closed upper chamber of an hourglass (both chambers ``d_c`` wide,
     funnel ``d_h``, ``funnel_length`` long: default half the largest grain diameter), open the
-    funnel, vibrate vertically and count the escaped grains over time.  ``pour_tilt_deg`` as
-    for :func:`pour_and_vibrate`."""
+    funnel, vibrate vertically and count the escaped grains over time.  ``pour_tilt_deg`` and
+    ``pour_batch_drop`` as for :func:`pour_and_vibrate`."""
     from ..geometry import packing_fraction, pile_height
     from .scene import hourglass
 
@@ -185,7 +265,7 @@ def hourglass_escape(cfg: WorldConfig, grain_specs, d_c: float, d_h: float, seed
     scene = build_scene(cfg, grain_specs, 0, None, container=box)
     m = scene.model
     z_floor = box.floor_of_upper(cfg)
-    data, mon, rep, sim = _pour(scene, seed, z_floor, pour_tilt_deg)
+    data, mon, rep, sim = _pour(scene, seed, z_floor, pour_tilt_deg, pour_batch_drop)
     mujoco.mj_kinematics(m, data)
     com = data.xipos[scene.grain_body, 2]
     upper = com > z_floor
