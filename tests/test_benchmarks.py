@@ -110,4 +110,4 @@ def test_grain_model_probe_parses_grain_models_and_runs_one(capsys):
     assert all(0 <= int(r[4]) <= int(r[2]) for r in rows)  # escaped of the grains
     assert main(["--packing", "--time", "0.05", "--type", "4", "--models", "round"]) == 0  # 160 grains
     row = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] == ["round"]]
-    assert row[0][2] == "160" and 0.02 < float(row[0][3]) < 0.7
+    assert row[0][2:4] == ["all", "160"] and 0.02 < float(row[0][5]) < 0.7
