@@ -192,6 +192,11 @@ def test_a_batched_pour_drops_no_grain_from_high_up_and_lands_them_all():
     assert len(rep.phases) >= 3  # it did pour in batches, holding the rest without collisions
     np.testing.assert_array_equal(sc.model.geom_contype, contype)
     np.testing.assert_array_equal(sc.model.geom_conaffinity, conaffinity)
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="pour_batch_drop"):
+            pour_and_vibrate(CFG, [g] * 2, 0.05, 0.1, seed=0, vibrate_time=0.0, pour_batch_drop=bad)
+        with pytest.raises(ValueError, match="pour_tilt_deg"):
+            pour_and_vibrate(CFG, [g] * 2, 0.05, 0.1, seed=0, vibrate_time=0.0, pour_tilt_deg=bad - 1)
 
 
 def test_poured_grains_tilt_as_asked_and_do_not_overlap():

@@ -54,6 +54,10 @@ def _pour(scene: Scene, seed: int, z_floor: float, tilt_max_deg: float = 35.0, b
     cfg = scene.cfg
     m = scene.model
     data = mujoco.MjData(m)
+    if not (np.isfinite(tilt_max_deg) and tilt_max_deg >= 0):
+        raise ValueError(f"pour_tilt_deg must be a non-negative angle (degrees), got {tilt_max_deg!r}")
+    if batch_drop is not None and not (np.isfinite(batch_drop) and batch_drop > 0):
+        raise ValueError(f"pour_batch_drop must be None or a positive height (m), got {batch_drop!r}")
     pos, quat = _place_grains(scene, np.random.default_rng(seed), z_floor + 0.002, tilt_max_deg=tilt_max_deg)
     if batch_drop is not None and float(pos[:, 2].max()) - z_floor > batch_drop:
         return _pour_in_batches(scene, data, pos, quat, z_floor, batch_drop)
@@ -103,11 +107,9 @@ def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_fl
         scene.cfg = cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
     left = list(np.argsort(pos[:, 2], kind="stable"))
     held = np.ones(scene.n_grains, bool)
-    hold_q = np.zeros((scene.n_grains, 7))
     for i in range(scene.n_grains):
-        hold_q[i] = [*park, 1, 0, 0, 0]
         m.geom_contype[geoms[i]] = m.geom_conaffinity[geoms[i]] = 0
-        data.qpos[qadr[i]:qadr[i] + 7] = hold_q[i]
+        data.qpos[qadr[i]:qadr[i] + 7] = [*park, 1, 0, 0, 0]
     hv = np.concatenate([scene.grain_dadr[i] + np.arange(6) for i in range(scene.n_grains)])
     hq = np.concatenate([qadr[i] + np.arange(7) for i in range(scene.n_grains)])
     mon = HealthMonitor(scene)
