@@ -51,7 +51,6 @@ def _pour(scene: Scene, seed: int, z_floor: float, tilt_max_deg: float = 35.0, b
     rest.  With ``batch_drop`` (m) and a column taller than that, the column is released in
     batches of layers (see :func:`_pour_in_batches`).  Returns (data, monitor, report, simulated
     seconds)."""
-    cfg = scene.cfg
     m = scene.model
     data = mujoco.MjData(m)
     if not (np.isfinite(tilt_max_deg) and tilt_max_deg >= 0):
@@ -61,11 +60,8 @@ def _pour(scene: Scene, seed: int, z_floor: float, tilt_max_deg: float = 35.0, b
     pos, quat = _place_grains(scene, np.random.default_rng(seed), z_floor + 0.002, tilt_max_deg=tilt_max_deg)
     if batch_drop is not None and float(pos[:, 2].max()) - z_floor > batch_drop:
         return _pour_in_batches(scene, data, pos, quat, z_floor, batch_drop)
-    # a tall column falls fast by itself: a blow-up is a speed above free fall from its top (+1 m/s)
     drop = max(float(pos[:, 2].max()) - z_floor, 0.0)
-    v_fall = float(np.sqrt(2 * cfg.solver.gravity * drop))
-    if v_fall + 1.0 > cfg.health.max_speed:
-        scene.cfg = cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
+    cfg = _allow_free_fall(scene, drop)
     for i in range(scene.n_grains):
         a = scene.grain_qadr[i]
         data.qpos[a:a + 3] = pos[i]
@@ -73,17 +69,35 @@ def _pour(scene: Scene, seed: int, z_floor: float, tilt_max_deg: float = 35.0, b
     mujoco.mj_forward(m, data)
     mon = HealthMonitor(scene)
     rep = HealthReport()
-    gd = scene.grain_dadr[:, None] + np.arange(3)
-
-    def still(d):
-        return float(np.abs(d.qvel[gd]).max()) < 0.05
-
-    def impacting(d):
-        return float(np.abs(d.qvel[gd]).max()) > cfg.solver.impact_speed
-
+    still, impacting = _speed_tests(scene.grain_dadr, cfg)
     t_fall = np.sqrt(2 * max(drop, 0.01) / cfg.solver.gravity)
     sim = _run(scene, data, mon, "pour", t_fall + 1.5, rep, until=still, min_time=t_fall + 0.2, fine_while=impacting)
     return data, mon, rep, sim
+
+
+def _allow_free_fall(scene: Scene, drop: float) -> WorldConfig:
+    """A poured grain falls fast by itself: a speed blow-up is one above free fall from ``drop``
+    (m) plus 1 m/s.  Raises the scene's health bound to that where it is lower; returns the
+    scene's config."""
+    cfg = scene.cfg
+    v_fall = float(np.sqrt(2 * cfg.solver.gravity * drop))
+    if v_fall + 1.0 > cfg.health.max_speed:
+        scene.cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
+    return scene.cfg
+
+
+def _speed_tests(dof_adr: np.ndarray, cfg: WorldConfig):
+    """``still(d)`` (every grain slower than 0.05 m/s) and ``impacting(d)`` (one faster than
+    ``SolverConfig.impact_speed``) for the grains whose free joints start at ``dof_adr``."""
+    lin = np.asarray(dof_adr)[:, None] + np.arange(3)
+
+    def still(d):
+        return float(np.abs(d.qvel[lin]).max()) < 0.05
+
+    def impacting(d):
+        return float(np.abs(d.qvel[lin]).max()) > cfg.solver.impact_speed
+
+    return still, impacting
 
 
 def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_floor: float, batch_drop: float):
@@ -95,23 +109,19 @@ def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_fl
     No grain falls more than about ``batch_drop``."""
     from .protocol import _grain_extent, _grain_tops
 
-    cfg = scene.cfg
     m = scene.model
     ext = _grain_extent(scene)
+    cfg = _allow_free_fall(scene, batch_drop + 2 * ext.max())
     geoms = [np.flatnonzero(m.geom_bodyid == b) for b in scene.grain_body]
     contype, conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
-    qadr = scene.grain_qadr
-    park = np.array([0.0, 0.0, 0.9 * cfg.health.world_height])
-    v_fall = float(np.sqrt(2 * cfg.solver.gravity * (batch_drop + 2 * ext.max())))
-    if v_fall + 1.0 > cfg.health.max_speed:
-        scene.cfg = cfg = cfg.replace(health=dataclasses.replace(cfg.health, max_speed=v_fall + 1.0))
+    hq = scene.grain_qadr[:, None] + np.arange(7)  # (N_g, 7) free-joint qpos and (N_g, 6) dof indices
+    hv = scene.grain_dadr[:, None] + np.arange(6)
+    park = [0.0, 0.0, 0.9 * cfg.health.world_height, 1.0, 0.0, 0.0, 0.0]
     left = list(np.argsort(pos[:, 2], kind="stable"))
     held = np.ones(scene.n_grains, bool)
     for i in range(scene.n_grains):
         m.geom_contype[geoms[i]] = m.geom_conaffinity[geoms[i]] = 0
-        data.qpos[qadr[i]:qadr[i] + 7] = [*park, 1, 0, 0, 0]
-    hv = np.concatenate([scene.grain_dadr[i] + np.arange(6) for i in range(scene.n_grains)])
-    hq = np.concatenate([qadr[i] + np.arange(7) for i in range(scene.n_grains)])
+        data.qpos[hq[i]] = park
     mon = HealthMonitor(scene)
     rep = HealthReport()
     sim = 0.0
@@ -126,24 +136,17 @@ def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_fl
                 held[i] = False
                 m.geom_contype[geoms[i]] = contype[geoms[i]]
                 m.geom_conaffinity[geoms[i]] = conaffinity[geoms[i]]
-                data.qpos[qadr[i]:qadr[i] + 3] = pos[i] + [0, 0, shift]
-                data.qpos[qadr[i] + 3:qadr[i] + 7] = quat[i]
-                data.qvel[scene.grain_dadr[i]:scene.grain_dadr[i] + 6] = 0
+                data.qpos[hq[i]] = [*(pos[i] + [0, 0, shift]), *quat[i]]
+                data.qvel[hv[i]] = 0.0
             mujoco.mj_forward(m, data)
-            hqi = hq.reshape(-1, 7)[held].ravel()
-            hvi = hv.reshape(-1, 6)[held].ravel()
+            hqi, hvi = hq[held].ravel(), hv[held].ravel()
             qh = data.qpos[hqi].copy()
-            moving = scene.grain_dadr[~held][:, None] + np.arange(3)
 
             def hold(d, t, hqi=hqi, hvi=hvi, qh=qh):
                 d.qpos[hqi] = qh
                 d.qvel[hvi] = 0.0
 
-            def still(d, moving=moving):
-                return float(np.abs(d.qvel[moving]).max()) < 0.05
-
-            def impacting(d, moving=moving):
-                return float(np.abs(d.qvel[moving]).max()) > cfg.solver.impact_speed
+            still, impacting = _speed_tests(scene.grain_dadr[~held], cfg)
 
             drop = float(max(pos[i, 2] for i in batch) + shift - top)
             t_fall = np.sqrt(2 * max(drop, 0.01) / cfg.solver.gravity)
