@@ -390,8 +390,7 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
     if magnet:
         _add_magnet(spec, cfg)
     (container or _add_container)(spec, cfg)
-    n_beads = sum(len(bead_centres(v, gs.thickness / 2)) for (_, v), gs in zip(gb, grain_specs)
-                  if gs.cross_section == "beads")
+    n_beads = sum(len(body.geoms) for (body, _), gs in zip(gb, grain_specs) if gs.cross_section == "beads")
     if n_beads:
         # a bead grain lying on a wall makes a contact per sphere: MuJoCo's default arena (16 MB
         # here) overflowed (mjWARN_CNSTRFULL) with 10 type-4 bead grains on a floor (measured)
