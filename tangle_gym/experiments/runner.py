@@ -106,22 +106,26 @@ def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, **
         raise SystemExit(f"{label}: --merge is for --report-only (a run resumes from its own CSV only)")
     if not a.report_only:
         return run_tasks(fn, tasks, out_csv, fields, label=label, **run_kw)
-    csvs = [p for p in [Path(out_csv)] if p.exists()] + [Path(p) for p in merge]
+    csvs = _report_csvs(a, out_csv)
     rows, missing, foreign = finished_rows(tasks, csvs, fields)
     print(f"{label}: report only, {len(rows)} of {len(tasks)} planned replicas found in "
-          f"{', '.join(map(str, csvs)) or 'no file'}; {missing} not run; {foreign} rows of other plans or physics "
+          f"{sources(a, out_csv) or 'no file'}; {missing} not run; {foreign} rows of other plans or physics "
           "left out")
     if not rows:
         raise SystemExit(f"{label}: nothing to report (no planned replica has been run)")
     return rows
 
 
+def _report_csvs(a, out_csv) -> list[Path]:
+    """The CSVs a ``--report-only`` report reads: the output folder's (when there is one) and ``--merge``'s."""
+    return [p for p in [Path(out_csv)] if p.exists()] + [Path(p) for p in getattr(a, "merge", []) or []]
+
+
 def sources(a, out_csv) -> str:
     """The results file(s) a run or a ``--report-only`` report read, for its printout."""
     if not getattr(a, "report_only", False):
         return str(out_csv)
-    read = [out_csv] if Path(out_csv).exists() else []
-    return ", ".join(map(str, read + list(getattr(a, "merge", []) or [])))
+    return ", ".join(map(str, _report_csvs(a, out_csv)))
 
 
 def _key(task: dict) -> tuple:
