@@ -115,15 +115,23 @@ def report(rows: list[dict], out: Path) -> dict:
         print()
         print(compare_table("P.F. = a exp(b N_c)", fit, PAPER))
     for sweep, xkey, label in (("mass", "mass_g", "granular mass (g)"), ("ratio", "d_c_over_d_g", "d_c / d_g")):
-        for c in sorted({int(r["n_corners"]) for r in rows if r["sweep"] == sweep}):
-            sel = [r for r in rows if r["sweep"] == sweep and int(r["n_corners"]) == c]
-            xs = sorted({float(r[xkey]) for r in sel})
-            pfs = [np.mean([float(r["packing_fraction"]) for r in sel if float(r[xkey]) == x]) for x in xs]
+        for c, (xs, pfs, _) in _curves(rows, sweep, xkey).items():
             print(f"\n{sweep} sweep, type {c}: " + "  ".join(f"{label} {x:g}: {v:.3f}" for x, v in zip(xs, pfs)))
             if sweep == "mass" and len(xs) >= 2:  # the paper: over 60 % for N_c = 0, under 5 % for N_c = 4
                 print(f"  variation over the masses (max - min) / min: {(max(pfs) - min(pfs)) / min(pfs):.0%}")
     _plot(rows, fit, out / "packing.png")
     return fit
+
+
+def _curves(rows, sweep: str, xkey: str) -> dict:
+    """Per grain type of ``sweep``'s rows: (sorted values of ``xkey``, mean P.F. at each, std)."""
+    out = {}
+    for c in sorted({int(r["n_corners"]) for r in rows if r["sweep"] == sweep}):
+        sel = [r for r in rows if r["sweep"] == sweep and int(r["n_corners"]) == c]
+        xs = sorted({float(r[xkey]) for r in sel})
+        pf = [[float(r["packing_fraction"]) for r in sel if float(r[xkey]) == x] for x in xs]
+        out[c] = (xs, [np.mean(v) for v in pf], [np.std(v) for v in pf])
+    return out
 
 
 def _plot(rows, fit, path):
@@ -147,11 +155,7 @@ def _plot(rows, fit, path):
             ax.set_xlabel("number of corners N_c")
         else:
             key = "mass_g" if sweep == "mass" else "d_c_over_d_g"
-            for c in sorted({int(r["n_corners"]) for r in rows if r["sweep"] == sweep}):
-                sel = [r for r in rows if r["sweep"] == sweep and int(r["n_corners"]) == c]
-                xs = sorted({float(r[key]) for r in sel})
-                m = [np.mean([float(r["packing_fraction"]) for r in sel if float(r[key]) == x]) for x in xs]
-                s = [np.std([float(r["packing_fraction"]) for r in sel if float(r[key]) == x]) for x in xs]
+            for c, (xs, m, s) in _curves(rows, sweep, key).items():
                 ax.errorbar(xs, m, yerr=s, fmt="o-", ms=3, capsize=3, label=f"ours, type {c} acrylic")
             ax.set_xlabel("granular mass (g)" if sweep == "mass" else "container / grain diameter")
         ax.set_ylabel("packing fraction")
