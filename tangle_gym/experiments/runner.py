@@ -80,7 +80,7 @@ def finished_rows(tasks: list[dict], csvs, fields: list[str]) -> tuple[list[dict
             raise FileNotFoundError(f"{path}: no such results file")
         _check_header(path, fields)
         for r in read_rows(path):
-            k = _key({f: r[f] for f in tasks[0]}) if tasks else ()
+            k = _row_key(r, tasks)
             if k in wanted:
                 found.setdefault(k, r)
             else:
@@ -132,6 +132,11 @@ def _key(task: dict) -> tuple:
     return tuple(sorted((k, str(v)) for k, v in task.items()))
 
 
+def _row_key(row: dict, tasks: list[dict]) -> tuple:
+    """The task key of a CSV row (its task columns, those of ``tasks``)."""
+    return _key({k: row[k] for k in tasks[0]}) if tasks else ()
+
+
 def _progress(done: int, total: int, label: str):
     if sys.stderr.isatty():
         print(f"\r{label}: {done}/{total} replicas", end="" if done < total else "\n", file=sys.stderr, flush=True)
@@ -154,7 +159,7 @@ def run_tasks(fn, tasks: list[dict], out_csv, fields: list[str], workers: int = 
     _check_header(out, fields)
     done = {}
     for r in read_rows(out):
-        done[_key({k: r[k] for k in tasks[0]}) if tasks else ()] = r
+        done[_row_key(r, tasks)] = r
     todo = [t for t in tasks if _key(t) not in done]
     new_file = not out.exists()
     with out.open("a", newline="") as f:
