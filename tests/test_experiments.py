@@ -117,6 +117,55 @@ def test_escape_r2_and_quick_mode_outputs(tmp_path):
     assert (out / "escape.png").stat().st_size > 1000
 
 
+def test_granular_experiments_pour_in_batches_by_default(tmp_path, monkeypatch):
+    """The pour is a task column: 0.1 m batches by default, ``--pour-batch-drop none`` the
+    all-at-once pour of earlier results, bad values refused by the command line; the replica hands
+    it to the world; time series are matched to their replicas by every shared task column."""
+    import argparse
+
+    from tangle_gym.experiments import entanglement, escape, packing
+    from tangle_gym.experiments.runner import append_rows, pour_batch_drop, same_runs
+
+    a = argparse.Namespace(quick=True, replicas=1, seed=0, preset="fast", sweeps=["types"], types=[4],
+                           pour_batch_drop=0.1)
+    assert [t["pour_batch_drop"] for t in packing.plan(a)] == [0.1]
+    assert pour_batch_drop("none") is None and pour_batch_drop("") is None and pour_batch_drop("0.05") == 0.05
+    for bad in ("0", "-1", "nan", "inf", "high"):
+        with pytest.raises(ValueError, match="pour_batch_drop"):
+            pour_batch_drop(bad)
+        with pytest.raises(SystemExit):
+            escape.main(["--quick", "--pour-batch-drop", bad, "--out", str(tmp_path / "bad")])
+    assert not (tmp_path / "bad" / "escape.csv").exists()
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def capture(*args, **kw):
+        seen.append(kw["pour_batch_drop"])
+        raise Stop
+
+    monkeypatch.setattr(packing, "pour_and_vibrate", capture)
+    monkeypatch.setattr(entanglement, "pour_and_vibrate", capture)
+    monkeypatch.setattr(escape, "hourglass_escape", capture)
+    for main, extra in ((packing.main, ["--sweeps", "types", "--types", "4"]), (entanglement.main, ["--types", "4"]),
+                        (escape.main, ["--types", "4", "--ratios", "3"])):
+        for flag, want in (([], 0.1), (["--pour-batch-drop", "none"], None), (["--pour-batch-drop", "0.05"], 0.05)):
+            with pytest.raises(Stop):
+                main(["--quick", "--replicas", "1", "--preset", "fast", "--out", str(tmp_path / "x"), *extra, *flag])
+            assert seen[-1] == want
+    assert len(seen) == 9
+
+    series = [dict(n_corners="4", replica="0", pour_batch_drop=p, t="0.1") for p in ("0.1", "none")]
+    assert same_runs(series, [dict(n_corners="4", replica="0", pour_batch_drop="0.1")],
+                     ["n_corners", "replica", "pour_batch_drop"]) == series[:1]
+    # a time series of other columns (an older version) is refused, not appended to
+    append_rows(tmp_path / "ts.csv", ["n_corners", "t"], [dict(n_corners=4, t=0.1)])
+    with pytest.raises(ValueError, match="columns"):
+        append_rows(tmp_path / "ts.csv", ["n_corners", "pour_batch_drop", "t"], [dict(n_corners=4, pour_batch_drop=0.1, t=0.1)])
+
+
 GRID = ["--quick", "--replicas", "1", "--preset", "fast", "--target-types", "spiky", "--types", "0", "4",
         "--n-targets", "6", "--n-grains", "5", "10"]
 

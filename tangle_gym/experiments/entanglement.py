@@ -26,30 +26,35 @@ from ..geometry import GrainSpec, count_entanglements
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_power, pyplot
-from .runner import add_report_only, append_rows, checked_config, collect, read_rows, sources
+from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, same_runs
+from .runner import pour_batch_drop as batch_drop
+from .runner import sources
 
 PAPER = {"E_c": {"a": 3.5, "b": -0.44}, "E_g": {"a": 3.5, "b": 0.57}}
-TASK_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "vibrate_time", "config_key"]
+TASK_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "vibrate_time", "pour_batch_drop", "config_key"]
+SERIES_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "pour_batch_drop", "config_key"]
 RESULT_FIELDS = ["n_grains", "container_diameter", "E_c", "E_g", "E_c_final", "E_g_final", "n_samples", "healthy",
                  "problems", "sim_s", "wall_s"]
 
 
-def replica(n_corners, mass_g, replica, seed, preset, vibrate_time, config_key=None, out_dir=None, sample_every=0.1) -> dict:
+def replica(n_corners, mass_g, replica, seed, preset, vibrate_time, pour_batch_drop="none", config_key=None,
+            out_dir=None, sample_every=0.1) -> dict:
     """One poured, vibrated cluster; E_c and E_g averaged over the vibration samples."""
     spec = GrainSpec(int(n_corners), material="acrylic")
     n = max(1, int(round(float(mass_g) / 1000 / spec.mass)))
     d_c = 5 * spec.diameter
     r = pour_and_vibrate(checked_config(preset, config_key), [spec] * n, d_c, 0.1, seed=int(seed),
-                         vibrate_time=float(vibrate_time), sample_every=sample_every)
+                         vibrate_time=float(vibrate_time), sample_every=sample_every,
+                         pour_batch_drop=batch_drop(pour_batch_drop))
     series = [(t, count_entanglements(p)) for t, p in r.samples] or [(float(vibrate_time), None)]
     final = count_entanglements(r.polylines)
     ec = [e.E_c for _, e in series if e is not None] or [final.E_c]
     eg = [e.E_g for _, e in series if e is not None] or [final.E_g]
     if out_dir is not None:
-        keys = ["n_corners", "mass_g", "replica", "seed", "preset", "config_key", "t", "E_c", "E_g"]
-        append_rows(Path(out_dir) / "entanglement_time.csv", keys,
-                    [dict(zip(keys, [n_corners, mass_g, replica, seed, preset, config_key, round(t, 4), e.E_c, e.E_g]))
-                     for t, e in series if e is not None])
+        task = dict(n_corners=n_corners, mass_g=mass_g, replica=replica, seed=seed, preset=preset,
+                    pour_batch_drop=pour_batch_drop, config_key=config_key)
+        append_rows(Path(out_dir) / "entanglement_time.csv", SERIES_FIELDS + ["t", "E_c", "E_g"],
+                    [dict(task, t=round(t, 4), E_c=e.E_c, E_g=e.E_g) for t, e in series if e is not None])
     return dict(n_grains=n, container_diameter=round(d_c, 5), E_c=round(float(np.mean(ec)), 4),
                 E_g=round(float(np.mean(eg)), 4), E_c_final=round(final.E_c, 4), E_g_final=round(final.E_g, 4),
                 n_samples=len(r.samples), healthy=int(r.health.ok), problems="; ".join(r.health.problems),
@@ -76,8 +81,7 @@ def report(rows, out: Path) -> dict:
             fits[k] = {"a": a, "b": b}
             print()
             print(compare_table(f"{k} = a N_c^b", fits[k], PAPER[k]))
-    keys = {r["config_key"] for r in rows}
-    series = [r for r in read_rows(out / "entanglement_time.csv") if r.get("config_key") in keys]
+    series = same_runs(read_rows(out / "entanglement_time.csv"), rows, SERIES_FIELDS)
     _plot(rows, series, fits, out / "entanglement.png")
     return fits
 
@@ -120,6 +124,7 @@ def main(argv=None) -> int:
     ap.add_argument("--types", nargs="+", type=int, default=[1, 2, 3, 4])
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/entanglement")
+    add_pour_option(ap)
     add_report_only(ap)
     a = ap.parse_args(argv)
     if a.replicas < 1 or any(not 1 <= t <= 64 for t in a.types):
@@ -128,8 +133,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     mass, vib = (5.0, 0.5) if a.quick else (20.0, 10.0)
     ck = default_config(a.preset).key()  # replicas of other physics are never reused on resume
-    tasks = [dict(n_corners=c, mass_g=mass, replica=k, seed=a.seed + k, preset=a.preset, vibrate_time=vib, config_key=ck)
-             for c in a.types for k in range(a.replicas)]
+    tasks = [dict(n_corners=c, mass_g=mass, replica=k, seed=a.seed + k, preset=a.preset, vibrate_time=vib,
+                  pour_batch_drop=a.pour_batch_drop, config_key=ck) for c in a.types for k in range(a.replicas)]
     from functools import partial
 
     rows = collect(a, partial(replica, out_dir=str(out)), tasks, out / "entanglement.csv", TASK_FIELDS + RESULT_FIELDS,

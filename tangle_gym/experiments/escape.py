@@ -28,11 +28,15 @@ from ..geometry import GrainSpec
 from ..world import default_config
 from ..world.granular import hourglass_escape
 from .fitting import compare_table, fit_exponential, fit_power, pyplot
-from .runner import add_report_only, append_rows, checked_config, collect, read_rows, sources
+from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, same_runs
+from .runner import pour_batch_drop as batch_drop
+from .runner import sources
 
 PAPER = {"E.R.": {"a": 32.95, "b": -0.61}, "phi": {"a": 1.13, "b": 2.43}}
 R2_MIN = 0.95
-TASK_FIELDS = ["n_corners", "d_h_over_d_g", "mass_g", "replica", "seed", "preset", "vibrate_time", "config_key"]
+TASK_FIELDS = ["n_corners", "d_h_over_d_g", "mass_g", "replica", "seed", "preset", "vibrate_time", "pour_batch_drop",
+               "config_key"]
+SERIES_FIELDS = ["n_corners", "d_h_over_d_g", "mass_g", "replica", "seed", "preset", "pour_batch_drop", "config_key"]
 RESULT_FIELDS = ["n_grains", "d_g_mm", "d_h_mm", "n_escaped", "escape_rate", "r2", "flux", "packing_fraction",
                  "healthy", "problems", "sim_s", "wall_s"]
 
@@ -46,20 +50,21 @@ def linear_r2(t, n) -> float:
     return float(1 - ((n - fit) ** 2).sum() / ((n - n.mean()) ** 2).sum())
 
 
-def replica(n_corners, d_h_over_d_g, mass_g, replica, seed, preset, vibrate_time, config_key=None, out_dir=None) -> dict:
+def replica(n_corners, d_h_over_d_g, mass_g, replica, seed, preset, vibrate_time, pour_batch_drop="none",
+            config_key=None, out_dir=None) -> dict:
     spec = GrainSpec(int(n_corners), material="acrylic")
     n = max(1, int(round(float(mass_g) / 1000 / spec.mass)))
     d_g = spec.diameter
     d_h = float(d_h_over_d_g) * d_g
     r = hourglass_escape(checked_config(preset, config_key), [spec] * n, 5 * d_g, d_h, seed=int(seed),
-                         vibrate_time=float(vibrate_time))
+                         vibrate_time=float(vibrate_time), pour_batch_drop=batch_drop(pour_batch_drop))
     T = float(r.t[-1])
     er = float(r.n_escaped[-1]) / T
     if out_dir is not None:
-        keys = ["n_corners", "d_h_over_d_g", "mass_g", "replica", "seed", "preset", "config_key", "t", "n_escaped"]
-        append_rows(Path(out_dir) / "escape_time.csv", keys,
-                    [dict(zip(keys, [n_corners, d_h_over_d_g, mass_g, replica, seed, preset, config_key, round(float(t), 4), int(c)]))
-                     for t, c in zip(r.t, r.n_escaped)])
+        task = dict(n_corners=n_corners, d_h_over_d_g=d_h_over_d_g, mass_g=mass_g, replica=replica, seed=seed,
+                    preset=preset, pour_batch_drop=pour_batch_drop, config_key=config_key)
+        append_rows(Path(out_dir) / "escape_time.csv", SERIES_FIELDS + ["t", "n_escaped"],
+                    [dict(task, t=round(float(t), 4), n_escaped=int(c)) for t, c in zip(r.t, r.n_escaped)])
     d_h_mm = d_h * 1000
     return dict(n_grains=n, d_g_mm=round(d_g * 1000, 3), d_h_mm=round(d_h_mm, 3), n_escaped=int(r.n_escaped[-1]),
                 escape_rate=round(er, 4), r2=round(linear_r2(r.t, r.n_escaped), 4),
@@ -109,8 +114,7 @@ def report(rows, out: Path) -> dict:
         fits["phi"] = {"a": a, "b": b}
         print()
         print(compare_table("phi = a P.F.^b", fits["phi"], PAPER["phi"]))
-    keys = {r["config_key"] for r in rows}
-    series = [r for r in read_rows(out / "escape_time.csv") if r.get("config_key") in keys]
+    series = same_runs(read_rows(out / "escape_time.csv"), rows, SERIES_FIELDS)
     _plot(rows, series, sel, pts, fits, out / "escape.png")
     return fits
 
@@ -163,6 +167,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ratios", nargs="+", type=float, default=None)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/escape")
+    add_pour_option(ap)
     add_report_only(ap)
     a = ap.parse_args(argv)
     ratios = a.ratios or ([2, 3, 4] if a.quick else [2, 2.5, 3, 3.5, 4])
@@ -173,7 +178,8 @@ def main(argv=None) -> int:
     mass, vib = (5.0, 1.0) if a.quick else (20.0, 10.0)
     ck = default_config(a.preset).key()  # replicas of other physics are never reused on resume
     tasks = [dict(n_corners=c, d_h_over_d_g=q, mass_g=mass, replica=k, seed=a.seed + k, preset=a.preset,
-                  vibrate_time=vib, config_key=ck) for c in a.types for q in ratios for k in range(a.replicas)]
+                  vibrate_time=vib, pour_batch_drop=a.pour_batch_drop, config_key=ck)
+             for c in a.types for q in ratios for k in range(a.replicas)]
     rows = collect(a, partial(replica, out_dir=str(out)), tasks, out / "escape.csv", TASK_FIELDS + RESULT_FIELDS,
                    workers=a.workers, label="escape")
     print(f"command: python -m tangle_gym.experiments.escape {' '.join(sys.argv[1:] if argv is None else argv)}")

@@ -19,8 +19,10 @@ vibrated for 10 s; the height G_h = 2 z_com; P.F. = V_g / (pi d_c^2 / 4 G_h).  S
 
 ``--quick`` uses 200 segments and 0.5 s of vibration (minutes on 2 cores).  Outputs in
 ``--out``: ``packing.csv`` (one row per replica, resumable), ``packing.png`` and the printed
-fit of P.F. = a e^(b N_c) beside the paper's constants.  The vibration is vertical,
-amplitude ``--amplitude`` at ``--frequency`` (the paper's rig is not specified further).
+fit of P.F. = a e^(b N_c) beside the paper's constants.  The vibration is vertical, 0.5 mm at
+30 Hz (``replica``'s ``amplitude`` and ``frequency``; the paper's rig is not specified further).
+The grains are poured in batches that fall at most ``--pour-batch-drop`` (0.1 m; ``none``: all
+at once, as every result before that option was made).
 """
 from __future__ import annotations
 
@@ -34,22 +36,24 @@ from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_exponential, pyplot
-from .runner import add_report_only, checked_config, collect, sources
+from .runner import add_pour_option, add_report_only, checked_config, collect, sources
+from .runner import pour_batch_drop as batch_drop
 
 PAPER = {"a": 0.31, "b": -0.43}
 TASK_FIELDS = ["sweep", "n_corners", "material", "n_grains", "container_diameter", "replica", "seed", "preset",
-               "vibrate_time", "config_key"]
+               "vibrate_time", "pour_batch_drop", "config_key"]
 RESULT_FIELDS = ["n_segments", "mass_g", "d_c_over_d_g", "pile_height", "packing_fraction", "healthy", "problems",
                  "sim_s", "wall_s"]
 
 
-def replica(sweep, n_corners, material, n_grains, container_diameter, replica, seed, preset, vibrate_time, config_key=None,
-            amplitude=0.0005, frequency=30.0) -> dict:
+def replica(sweep, n_corners, material, n_grains, container_diameter, replica, seed, preset, vibrate_time,
+            pour_batch_drop="none", config_key=None, amplitude=0.0005, frequency=30.0) -> dict:
     """One poured and vibrated pile; returns the measured row."""
     cfg = checked_config(preset, config_key)
     spec = GrainSpec(int(n_corners), material=material)
     r = pour_and_vibrate(cfg, [spec] * int(n_grains), float(container_diameter), 0.1, seed=int(seed),
-                         vibrate_time=float(vibrate_time), amplitude=amplitude, frequency=frequency)
+                         vibrate_time=float(vibrate_time), amplitude=amplitude, frequency=frequency,
+                         pour_batch_drop=batch_drop(pour_batch_drop))
     gh = pile_height(r.com_z, floor_z=0.0)
     return dict(n_segments=int(n_grains) * (int(n_corners) + 1), mass_g=round(float(r.masses.sum()) * 1000, 4),
                 d_c_over_d_g=round(float(container_diameter) / spec.diameter, 3), pile_height=round(gh, 6),
@@ -65,12 +69,14 @@ def plan(args) -> list[dict]:
     vib = 0.5 if args.quick else 10.0
     d_c = 0.05
     ck = default_config(args.preset).key()  # replicas of other physics are never reused on resume
+    pour = getattr(args, "pour_batch_drop", 0.1)
     tasks = []
 
     def add(sweep, nc, mat, n, dc):
         for k in range(args.replicas):
             tasks.append(dict(sweep=sweep, n_corners=nc, material=mat, n_grains=int(n), container_diameter=round(dc, 5),
-                              replica=k, seed=args.seed + k, preset=args.preset, vibrate_time=vib, config_key=ck))
+                              replica=k, seed=args.seed + k, preset=args.preset, vibrate_time=vib, pour_batch_drop=pour,
+                              config_key=ck))
 
     types = sorted(set(getattr(args, "types", None) or range(5)))
     if "types" in args.sweeps:
@@ -178,6 +184,7 @@ def main(argv=None) -> int:
                     help="grain types of every sweep (default 0..4)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/packing")
+    add_pour_option(ap)
     add_report_only(ap, merge=True)
     a = ap.parse_args(argv)
     if a.replicas < 1:

@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 __all__ = ["run_tasks", "read_rows", "append_rows", "checked_config", "finished_rows", "add_report_only", "collect",
-           "sources"]
+           "sources", "add_pour_option", "pour_batch_drop", "same_runs"]
 
 
 def read_rows(path) -> list[dict]:
@@ -33,9 +33,11 @@ def read_rows(path) -> list[dict]:
 
 
 def append_rows(path, fields, rows) -> None:
-    """Append dict ``rows`` to the CSV at ``path`` (header written when the file is new)."""
+    """Append dict ``rows`` to the CSV at ``path`` (header written when the file is new; raises when
+    the file has other columns, e.g. a time series of an older version)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    _check_header(path, fields)
     new = not path.exists()
     with path.open("a", newline="") as f:
         w = csv.DictWriter(f, fields)
@@ -114,6 +116,44 @@ def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, **
     if not rows:
         raise SystemExit(f"{label}: nothing to report (no planned replica has been run)")
     return rows
+
+
+def add_pour_option(ap) -> None:
+    """The granular experiments' ``--pour-batch-drop`` option; parses to a task's value (a height in
+    m, or the string 'none'; see :func:`pour_batch_drop`)."""
+    import argparse
+
+    def task_value(text):
+        try:
+            return pour_batch_drop(text) or "none"
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    ap.add_argument("--pour-batch-drop", type=task_value, default=0.1, metavar="M",
+                    help="pour the grains in batches that fall at most about this far (m; default 0.1), or "
+                         "'none': all at once from a column that reaches metres in a narrow container "
+                         "(every granular result before this option; docs/reproduction.md, section 1)")
+
+
+def pour_batch_drop(value) -> float | None:
+    """A task's ``pour_batch_drop`` (a positive height in m, or 'none' / '' / None: all at once) as
+    ``pour_and_vibrate`` takes it; raises ValueError otherwise."""
+    if value is None or str(value).strip().lower() in ("", "none"):
+        return None
+    try:
+        v = float(value)
+    except ValueError:
+        v = float("nan")
+    if not 0 < v < float("inf"):
+        raise ValueError(f"pour_batch_drop must be a positive height (m) or 'none', got {value!r}")
+    return v
+
+
+def same_runs(series: list[dict], rows: list[dict], fields) -> list[dict]:
+    """The time-series rows of ``series`` that belong to the replicas ``rows`` (equal ``fields``:
+    a replica's task columns that its time series also carries)."""
+    keys = {tuple(str(r.get(k, "")) for k in fields) for r in rows}
+    return [s for s in series if tuple(str(s.get(k, "")) for k in fields) in keys]
 
 
 def _report_csvs(a, out_csv) -> list[Path]:
