@@ -166,6 +166,31 @@ def test_granular_experiments_pour_in_batches_by_default(tmp_path, monkeypatch):
         append_rows(tmp_path / "ts.csv", ["n_corners", "pour_batch_drop", "t"], [dict(n_corners=4, pour_batch_drop=0.1, t=0.1)])
 
 
+def test_entanglement_report_merges_slices_with_their_time_series(tmp_path, monkeypatch, capsys):
+    """``--report-only --merge`` for the time-series experiments: each slice's series is read from
+    beside its CSV, and a replica found in two slices is plotted once (from the first)."""
+    import shutil
+
+    from tangle_gym.experiments import entanglement
+
+    base = ["--quick", "--replicas", "1", "--preset", "fast"]
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert entanglement.main(base + ["--types", "1", "--out", str(a)]) == 0
+    assert entanglement.main(base + ["--types", "4", "--out", str(b)]) == 0
+    shutil.copytree(a, c)  # the type-1 replica again, in a third folder
+    plotted = []
+    monkeypatch.setattr(entanglement, "_plot", lambda rows, series, fits, path: plotted.append(series))
+    capsys.readouterr()
+    assert entanglement.main(base + ["--types", "1", "4", "--out", str(a), "--report-only", "--merge",
+                                     str(b / "entanglement.csv"), str(c / "entanglement.csv")]) == 0
+    assert "2 of 2 planned replicas" in capsys.readouterr().out
+    series = plotted[-1]
+    n = {k: sum(1 for s in series if s["n_corners"] == k) for k in ("1", "4")}
+    with open(a / "entanglement_time.csv") as f:
+        assert n["1"] == len(list(csv.DictReader(f))) and n["4"] > 0  # type 1 once, type 4 from b
+    assert {s["_file"] for s in series} == {str(a / "entanglement_time.csv"), str(b / "entanglement_time.csv")}
+
+
 GRID = ["--quick", "--replicas", "1", "--preset", "fast", "--target-types", "spiky", "--types", "0", "4",
         "--n-targets", "6", "--n-grains", "5", "10"]
 

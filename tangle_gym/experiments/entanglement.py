@@ -26,9 +26,9 @@ from ..geometry import GrainSpec, count_entanglements
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_power, pyplot
-from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, same_runs
+from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, read_series
 from .runner import pour_batch_drop as batch_drop
-from .runner import sources
+from .runner import same_runs, sources
 
 PAPER = {"E_c": {"a": 3.5, "b": -0.44}, "E_g": {"a": 3.5, "b": 0.57}}
 TASK_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "vibrate_time", "pour_batch_drop", "config_key"]
@@ -61,7 +61,9 @@ def replica(n_corners, mass_g, replica, seed, preset, vibrate_time, pour_batch_d
                 sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2))
 
 
-def report(rows, out: Path) -> dict:
+def report(rows, out: Path, series: list[dict] | None = None) -> dict:
+    """Print the table and fits of ``rows`` and save the plot in ``out``; ``series``: the time
+    series rows to plot (default: ``out``'s ``entanglement_time.csv``), matched to ``rows`` by their task columns."""
     fits = {}
     print("\nmean over the vibration (mean +- standard error over replicas)")
     print(f"{'N_c':>4} {'grains':>6} {'E_c':>14} {'E_g':>14}")
@@ -81,7 +83,7 @@ def report(rows, out: Path) -> dict:
             fits[k] = {"a": a, "b": b}
             print()
             print(compare_table(f"{k} = a N_c^b", fits[k], PAPER[k]))
-    series = same_runs(read_rows(out / "entanglement_time.csv"), rows, SERIES_FIELDS)
+    series = same_runs(read_rows(out / "entanglement_time.csv") if series is None else series, rows, SERIES_FIELDS)
     _plot(rows, series, fits, out / "entanglement.png")
     return fits
 
@@ -125,7 +127,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/entanglement")
     add_pour_option(ap)
-    add_report_only(ap)
+    add_report_only(ap, merge=True)
     a = ap.parse_args(argv)
     if a.replicas < 1 or any(not 1 <= t <= 64 for t in a.types):
         ap.error("--replicas must be >= 1 and --types in 1..64 (type 0 has no corners)")
@@ -142,7 +144,7 @@ def main(argv=None) -> int:
     print(f"command: python -m tangle_gym.experiments.entanglement {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"raw results: {sources(a, out / 'entanglement.csv')} ({len(rows)} replicas, "
           f"{sum(int(r['healthy']) for r in rows)} healthy); time series: {out / 'entanglement_time.csv'}")
-    report(rows, out)
+    report(rows, out, read_series(a, out / "entanglement.csv", "entanglement_time.csv"))
     return 0
 
 

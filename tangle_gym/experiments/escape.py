@@ -28,9 +28,9 @@ from ..geometry import GrainSpec
 from ..world import default_config
 from ..world.granular import hourglass_escape
 from .fitting import compare_table, fit_exponential, fit_power, pyplot
-from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, same_runs
+from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, read_series
 from .runner import pour_batch_drop as batch_drop
-from .runner import sources
+from .runner import same_runs, sources
 
 PAPER = {"E.R.": {"a": 32.95, "b": -0.61}, "phi": {"a": 1.13, "b": 2.43}}
 R2_MIN = 0.95
@@ -85,7 +85,9 @@ def select(rows) -> dict:
     return out
 
 
-def report(rows, out: Path) -> dict:
+def report(rows, out: Path, series: list[dict] | None = None) -> dict:
+    """Print the table and fits of ``rows`` and save the plot in ``out``; ``series``: the time
+    series rows to plot (default: ``out``'s ``escape_time.csv``), matched to ``rows`` by their task columns."""
     sel = select(rows)
     print(f"\nR^2 of a linear fit of N_eg(t), mean over replicas; * = selected (smallest with R^2 >= {R2_MIN})")
     for c, (q, ok, r2) in sel.items():
@@ -114,7 +116,7 @@ def report(rows, out: Path) -> dict:
         fits["phi"] = {"a": a, "b": b}
         print()
         print(compare_table("phi = a P.F.^b", fits["phi"], PAPER["phi"]))
-    series = same_runs(read_rows(out / "escape_time.csv"), rows, SERIES_FIELDS)
+    series = same_runs(read_rows(out / "escape_time.csv") if series is None else series, rows, SERIES_FIELDS)
     _plot(rows, series, sel, pts, fits, out / "escape.png")
     return fits
 
@@ -168,7 +170,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/escape")
     add_pour_option(ap)
-    add_report_only(ap)
+    add_report_only(ap, merge=True)
     a = ap.parse_args(argv)
     ratios = a.ratios or ([2, 3, 4] if a.quick else [2, 2.5, 3, 3.5, 4])
     if a.replicas < 1 or any(not 1 < q < 5 for q in ratios):
@@ -184,7 +186,7 @@ def main(argv=None) -> int:
                    workers=a.workers, label="escape")
     print(f"command: python -m tangle_gym.experiments.escape {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"raw results: {sources(a, out / 'escape.csv')} ({len(rows)} replicas, {sum(int(r['healthy']) for r in rows)} healthy)")
-    report(rows, out)
+    report(rows, out, read_series(a, out / "escape.csv", "escape_time.csv"))
     return 0
 
 

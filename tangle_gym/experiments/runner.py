@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 __all__ = ["run_tasks", "read_rows", "append_rows", "checked_config", "finished_rows", "add_report_only", "collect",
-           "sources", "add_pour_option", "pour_batch_drop", "same_runs"]
+           "sources", "add_pour_option", "pour_batch_drop", "same_runs", "read_series"]
 
 
 def read_rows(path) -> list[dict]:
@@ -151,9 +151,27 @@ def pour_batch_drop(value) -> float | None:
 
 def same_runs(series: list[dict], rows: list[dict], fields) -> list[dict]:
     """The time-series rows of ``series`` that belong to the replicas ``rows`` (equal ``fields``:
-    a replica's task columns that its time series also carries)."""
-    keys = {tuple(str(r.get(k, "")) for k in fields) for r in rows}
-    return [s for s in series if tuple(str(s.get(k, "")) for k in fields) in keys]
+    a replica's task columns that its time series also carries), each replica's from the first
+    file (series in ``series``' order) that has it, as :func:`finished_rows` takes rows."""
+    def key(r):
+        return tuple(str(r.get(f, "")) for f in fields)
+
+    wanted = {key(r) for r in rows}
+    src = {}
+    for s in series:
+        if key(s) in wanted:
+            src.setdefault(key(s), s.get("_file"))
+    return [s for s in series if key(s) in wanted and s.get("_file") == src[key(s)]]
+
+
+def read_series(a, out_csv, name: str) -> list[dict]:
+    """The time series ``name`` (a CSV file name) beside each results CSV of this run or report
+    (the output folder's, then ``--merge``'s), each row tagged with its file (``_file``)."""
+    rows = []
+    for path in dict.fromkeys([Path(out_csv)] + _report_csvs(a, out_csv)):
+        for r in read_rows(path.parent / name):
+            rows.append({**r, "_file": str(path.parent / name)})
+    return rows
 
 
 def _report_csvs(a, out_csv) -> list[Path]:
