@@ -1,6 +1,6 @@
 """Probes of the granular discrepancies (hourglass escape, packing) for other grain models.
 
-Run: python benchmarks/grain_model_probe.py [--type 4] [--ratio 2] [--time 10] [--preset fast]
+Run: python benchmarks/grain_model_probe.py [--type 4] [--ratio 2] [--time 10] [--presets fast "fast:solver.impratio=10.0"]
                                        [--models round beads square "round,friction=1.0"]
                                        [--amplitude 0.0005] [--seed 0] [--pour-tilts 35 90]
                                        [--funnel-length 0.5] [--solref 0.002] [--packing]
@@ -17,7 +17,10 @@ acrylic grains; this script runs their scenes for other grain models: a cross-se
 * ``--packing``: the packing experiment's cylinder (800 segments, 50 mm x 100 mm, vibrated for
   ``--time`` s): per model the packing fraction.
 
-Wall seconds are printed too (models of one run share the machine's load, so theirs compare).
+``--presets`` takes presets and variants of them (``bench_world.py``'s ``preset:section.field=value``
+syntax, e.g. ``fast:solver.impratio=10.0`` or ``fast:solver.noslip_iterations=10``); every model
+runs at every preset.  Wall seconds are printed too (models of one run share the machine's load,
+so theirs compare).
 """
 from __future__ import annotations
 
@@ -26,13 +29,16 @@ import dataclasses
 import sys
 import time
 
+from pathlib import Path
+
 import numpy as np
 
-from tangle_gym.experiments.escape import linear_r2
-from tangle_gym.geometry import GrainSpec
-from tangle_gym.world import default_config
-from tangle_gym.geometry import packing_fraction, pile_height
-from tangle_gym.world.granular import hourglass_escape, pour_and_vibrate
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_world import preset_config  # noqa: E402
+
+from tangle_gym.experiments.escape import linear_r2  # noqa: E402
+from tangle_gym.geometry import GrainSpec, packing_fraction, pile_height  # noqa: E402
+from tangle_gym.world.granular import hourglass_escape, pour_and_vibrate  # noqa: E402
 
 
 #: model options and the acrylic material's fields they set
@@ -52,21 +58,30 @@ def grain(model: str, n_corners: int) -> GrainSpec:
     return spec
 
 
-def _packing(a, cfg, specs) -> int:
-    """The packing experiment's replica (``experiments/packing.py``) for each model and tilt."""
-    print(f"{'model':>22} {'tilt':>4} {'batch':>5} {'grains':>6} {'fastest':>7} {'P.F.':>6} {'wall s':>7} healthy")
+def _runs(a, cfgs):
+    """(tilt, batch drop, config) of every run, printing a line where the preset changes."""
     for tilt in a.pour_tilts:
         for bd in a.pour_batch_drops:
-            for model, spec in zip(a.models, specs):
-                n = 800 // spec.n_segments
-                t0 = time.perf_counter()
-                r = pour_and_vibrate(cfg, [spec] * n, 0.05, 0.1, seed=a.seed, vibrate_time=a.time,
-                                     amplitude=a.amplitude, pour_tilt_deg=tilt, pour_batch_drop=bd)
-                pf = packing_fraction(n * spec.volume, 0.05, pile_height(r.com_z, floor_z=0.0))
-                fastest = max(p.max_speed for p in r.health.phases if p.phase == "pour")
-                print(f"{model:>22} {tilt:>4g} {'all' if bd is None else f'{bd:g}':>5} {n:>6} {fastest:>7.2f} "
-                      f"{pf:>6.3f} {time.perf_counter() - t0:>7.0f} "
-                      f"{'yes' if r.health.ok else '; '.join(r.health.problems)}", flush=True)
+            for name, cfg in cfgs.items():
+                if len(cfgs) > 1:
+                    print(f"--- preset {name}", flush=True)
+                yield tilt, bd, cfg
+
+
+def _packing(a, cfgs, specs) -> int:
+    """The packing experiment's replica (``experiments/packing.py``) for each model and tilt."""
+    print(f"{'model':>22} {'tilt':>4} {'batch':>5} {'grains':>6} {'fastest':>7} {'P.F.':>6} {'wall s':>7} healthy")
+    for tilt, bd, cfg in _runs(a, cfgs):
+        for model, spec in zip(a.models, specs):
+            n = 800 // spec.n_segments
+            t0 = time.perf_counter()
+            r = pour_and_vibrate(cfg, [spec] * n, 0.05, 0.1, seed=a.seed, vibrate_time=a.time,
+                                 amplitude=a.amplitude, pour_tilt_deg=tilt, pour_batch_drop=bd)
+            pf = packing_fraction(n * spec.volume, 0.05, pile_height(r.com_z, floor_z=0.0))
+            fastest = max(p.max_speed for p in r.health.phases if p.phase == "pour")
+            print(f"{model:>22} {tilt:>4g} {'all' if bd is None else f'{bd:g}':>5} {n:>6} {fastest:>7.2f} "
+                  f"{pf:>6.3f} {time.perf_counter() - t0:>7.0f} "
+                  f"{'yes' if r.health.ok else '; '.join(r.health.problems)}", flush=True)
     return 0
 
 
@@ -76,7 +91,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ratio", type=float, default=2.0, help="funnel diameter / grain diameter")
     ap.add_argument("--time", type=float, default=10.0, help="vibration time after opening (s)")
     ap.add_argument("--mass-g", type=float, default=20.0)
-    ap.add_argument("--preset", default="fast", choices=["fast", "default", "reference"])
+    ap.add_argument("--presets", nargs="+", default=["fast"],
+                    help="presets or variants (preset:section.field=value,...); every model runs at each")
     ap.add_argument("--models", nargs="+", default=["round", "beads"])
     ap.add_argument("--amplitude", type=float, default=0.0005, help="vibration amplitude (m), 30 Hz")
     ap.add_argument("--seed", type=int, default=0)
@@ -91,16 +107,17 @@ def main(argv=None) -> int:
                     help="release the pour in batches so that no grain falls more than this (m); every model "
                          "runs at every value (default: all at once)")
     a = ap.parse_args(argv)
-    cfg = default_config(a.preset)
+    cfgs = {name: preset_config(name) for name in a.presets}  # bad presets and models fail before anything runs
     if a.solref is not None:
-        cfg = cfg.replace(solver=dataclasses.replace(cfg.solver, solref=(a.solref, cfg.solver.solref[1])))
-    specs = [grain(m, a.type) for m in a.models]  # bad models fail before anything runs
+        cfgs = {k: c.replace(solver=dataclasses.replace(c.solver, solref=(a.solref, c.solver.solref[1])))
+                for k, c in cfgs.items()}
+    specs = [grain(m, a.type) for m in a.models]
     print(f"command: python benchmarks/grain_model_probe.py {' '.join(sys.argv[1:] if argv is None else argv)}")
     if a.packing:
-        return _packing(a, cfg, specs)
+        return _packing(a, cfgs, specs)
     print(f"{'model':>22} {'tilt':>4} {'grains':>6} {'by 0.5 s':>8} {'escaped':>7} {'R^2':>6} {'P.F.':>6} "
           f"{'wall s':>7} healthy")
-    for tilt, bd in ((t, b) for t in a.pour_tilts for b in a.pour_batch_drops):
+    for tilt, bd, cfg in _runs(a, cfgs):
         for model, spec in zip(a.models, specs):
             n = max(1, int(round(a.mass_g / 1000 / spec.mass)))
             t0 = time.perf_counter()

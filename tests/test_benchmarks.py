@@ -108,6 +108,15 @@ def test_grain_model_probe_parses_grain_models_and_runs_one(capsys):
     rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] in (["round"], ["square"])]
     assert [r[:2] for r in rows] == [["round", "35"], ["square", "35"], ["round", "90"], ["square", "90"]]
     assert all(0 <= int(r[4]) <= int(r[2]) for r in rows)  # escaped of the grains
+    # every model at every preset variant, each under its own heading; a bad variant fails first
+    assert main(["--mass-g", "0.3", "--time", "0.1", "--models", "round", "--presets", "fast",
+                 "fast:solver.impratio=10.0"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    heads = [i for i, ln in enumerate(out) if ln.startswith("--- preset")]
+    assert [out[i] for i in heads] == ["--- preset fast", "--- preset fast:solver.impratio=10.0"]
+    assert all(out[i + 1].split()[0] == "round" for i in heads)
+    with pytest.raises(SystemExit, match="bad preset change"):
+        main(["--presets", "fast:solver.impratio"])
     assert main(["--packing", "--time", "0.05", "--type", "4", "--models", "round"]) == 0  # 160 grains
     row = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] == ["round"]]
     assert row[0][2:4] == ["all", "160"] and 0.02 < float(row[0][5]) < 0.7

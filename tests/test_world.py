@@ -9,7 +9,7 @@ from tangle_gym.world import (HealthMonitor, PickParams, World, build_scene, def
                               make_pile, picked_targets)
 from tangle_gym.world.hard_cases import HARD_CASES, run_hard_case
 from tangle_gym.world.health import HealthReport, PhaseHealth
-from tangle_gym.world.scene import GRAIN, MAGNET, STATIC, TARGET
+from tangle_gym.world.scene import GRAIN, MAGNET, STATIC, TARGET, new_spec
 
 CFG = default_config("fast")
 
@@ -538,8 +538,9 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
     ref = default_config("reference")
     for (sub, name), neutral in _KEY_NEUTRAL.items():
         assert getattr(getattr(ref, sub), name) == neutral
-        used = ref.replace(**{sub: dataclasses.replace(getattr(ref, sub), **{name: 7 if neutral is None else True})})
-        assert used.key() != ref.key()
+        value = 7 if neutral is None else (not neutral) if isinstance(neutral, bool) else 2 * neutral + 1
+        used = ref.replace(**{sub: dataclasses.replace(getattr(ref, sub), **{name: value})})
+        assert used.key() != ref.key(), (sub, name)
     # the key the reference rows in docs/data/accuracy.csv were recorded with (97 s a pick); a
     # version bump changes every key on purpose, and then this pin moves with it
     import tangle_gym
@@ -550,6 +551,15 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
         dataclasses.replace(CFG.solver, settle_iterations=0)
     with pytest.raises(ValueError, match="impact_iterations"):
         dataclasses.replace(CFG.solver, impact_iterations=0)
+    for bad in (float("nan"), 0.0, -1.0):
+        with pytest.raises(ValueError, match="impratio"):
+            dataclasses.replace(CFG.solver, impratio=bad)
+    for bad in (-1, 2.5):
+        with pytest.raises(ValueError, match="noslip_iterations"):
+            dataclasses.replace(CFG.solver, noslip_iterations=bad)
+    # the friction probes reach MuJoCo's options
+    m = new_spec(CFG.replace(solver=dataclasses.replace(CFG.solver, impratio=10.0, noslip_iterations=4))).compile()
+    assert (m.opt.impratio, m.opt.noslip_iterations) == (10.0, 4)
 
 
 def test_impact_sub_steps_run_their_own_iterations_and_give_the_phase_its_own_back():

@@ -85,6 +85,13 @@ class SolverConfig:
     #: by no preset: at ``default``, 10 saved nothing (the grains bounce longer, so more of the
     #: drop is sub-stepped) and 5 lifted a whole nest (docs/performance.md, session 7).
     impact_iterations: int | None = None
+    #: MuJoCo's ``impratio``: the friction rows' impedance over the normal rows' (elliptic cone
+    #: only); above 1, friction is "harder", i.e. a resting contact creeps less under a tangential
+    #: load (soft constraints let it creep).  A probe of the granular discrepancies, used by no preset.
+    impratio: float = 1.0
+    #: MuJoCo's noslip post-solver iterations (0: off), which remove the residual slip of the
+    #: soft friction rows.  A probe, used by no preset.
+    noslip_iterations: int = 0
 
     def __post_init__(self):
         _check_positive(self, "timestep", "gravity")
@@ -106,6 +113,10 @@ class SolverConfig:
         if self.impact_iterations is not None and not (isinstance(self.impact_iterations, int)
                                                        and self.impact_iterations >= 1):
             raise ValueError(f"impact_iterations must be None or a positive integer, got {self.impact_iterations!r}")
+        if not (np.isfinite(self.impratio) and self.impratio >= 1e-4):
+            raise ValueError(f"impratio must be a finite number >= 1e-4 (MuJoCo's bound), got {self.impratio!r}")
+        if not (isinstance(self.noslip_iterations, int) and self.noslip_iterations >= 0):
+            raise ValueError(f"noslip_iterations must be a non-negative integer, got {self.noslip_iterations!r}")
 
 
 @dataclass(frozen=True)
@@ -332,7 +343,7 @@ class HealthConfig:
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
 #: caches and result rows of configs that do not use it stay valid (tested)
 _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None,
-                ("solver", "impact_iterations"): None}
+                ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0}
 
 
 @dataclass(frozen=True)

@@ -340,6 +340,8 @@ def new_spec(cfg: WorldConfig) -> mujoco.MjSpec:
     o.solver = _SOLVERS[sc.solver]
     o.iterations = sc.iterations
     o.cone = _CONES[sc.cone]
+    o.impratio = sc.impratio
+    o.noslip_iterations = sc.noslip_iterations
     o.integrator = _INTEGRATORS[sc.integrator]
     o.gravity = [0, 0, -sc.gravity]
     if sc.sleep:
