@@ -181,6 +181,59 @@ def test_parallel_planes_not_entangled():
     assert e.pairs == []
 
 
+def test_stacked_grains_entangle_within_a_thickness_tolerance():
+    """Two facing Ls lying on each other (centre lines 1.5 mm apart, one grain thickness): the
+    strict criterion (i) never holds for parallel planes; within a tolerance of 1.5 mm it does,
+    at 1.0 mm it does not."""
+    g1 = L_grain([0, 0, 0], [1, 0, 0], [0, 1, 0])
+    g2 = L_grain([0.002, 0.002, 0.0015], [-1, 0, 0], [0, -1, 0])
+    assert count_entanglements([g1, g2]).pairs == []
+    assert count_entanglements([g1, g2], tolerance=0.0015).pairs == [(0, 0, 1, 0)]
+    assert count_entanglements([g1, g2], tolerance=0.001).pairs == []
+    # intersecting pairs stay entangled at any tolerance; facing away stays apart
+    assert count_entanglements(interlocked_pair(), tolerance=0.0015).pairs == [(0, 0, 1, 0)]
+    g3 = L_grain([0.002, 0.002, 0.0015], [1, 0, 0], [0, 1, 0])
+    assert count_entanglements([g1, g3], tolerance=0.0015).pairs == []
+    for bad in (-1e-3, float("nan")):
+        with pytest.raises(ValueError, match="tolerance"):
+            count_entanglements([g1, g2], tolerance=bad)
+
+
+def test_triangle_distances_match_a_constrained_minimisation():
+    from scipy.optimize import minimize
+
+    from tangle_gym.geometry import triangle_distances
+
+    rng = np.random.default_rng(3)
+
+    def qp(A, B):  # min |a - b| over points of both triangles (barycentric coordinates)
+        def pt(T, u, v):
+            return T[0] + u * (T[1] - T[0]) + v * (T[2] - T[0])
+
+        def f(x):
+            return np.sum((pt(A, x[0], x[1]) - pt(B, x[2], x[3])) ** 2)
+
+        cons = [{"type": "ineq", "fun": lambda x: 1 - x[0] - x[1]}, {"type": "ineq", "fun": lambda x: 1 - x[2] - x[3]}]
+        return min(np.sqrt(max(minimize(f, x0, bounds=[(0, 1)] * 4, constraints=cons, method="SLSQP",
+                                        options={"ftol": 1e-14, "maxiter": 500}).fun, 0.0))
+                   for x0 in rng.random((6, 4)) * 0.5)
+
+    A, B = [], []
+    for k in range(40):
+        a = rng.normal(size=(3, 3))
+        b = rng.normal(size=(3, 3)) + rng.normal(size=3) * (0.3, 1.0, 3.0)[k % 3]
+        if k % 4 == 0:  # parallel planes: the closest points are a vertex and a face
+            b = a + [0.2, -0.1, 0.0] + rng.normal(size=(3, 3)) * 0.2
+            b[:, 2] = a[:, 2] + 0.4
+        A.append(a)
+        B.append(b)
+    d = triangle_distances(np.array(A), np.array(B))
+    assert d == pytest.approx([qp(a, b) for a, b in zip(A, B)], abs=1e-5)
+    assert (d == 0).sum() >= 3 and (d > 0.1).sum() >= 10  # both kinds of pairs were drawn
+    flat = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]])
+    assert triangle_distances(flat, flat + [0.1, 0.1, 0.0015])[0] == pytest.approx(0.0015)
+
+
 def test_coplanar_overlapping_triangles_entangled():
     g1 = L_grain([0, 0, 0], [1, 0, 0], [0, 1, 0])
     g2 = L_grain([0.003, 0.003, 0.0], [-1, 0, 0], [0, -1, 0])

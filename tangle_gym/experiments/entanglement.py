@@ -11,7 +11,10 @@ E_g = 3.5 N_c^0.57 for grain types 1..4 (type 0 has no corners).
 
 ``--quick``: 5 g and 0.5 s of vibration.  Outputs in ``--out``: ``entanglement.csv`` (one row
 per replica: means over the vibration), ``entanglement_time.csv`` (E_c, E_g at every sample),
-``entanglement.png`` and the printed power-law fits beside the paper's constants.  Acrylic
+``entanglement.png`` and the printed power-law fits beside the paper's constants.  Each count is
+made twice: by the strict criteria (E_c, E_g) and with triangles within one grain thickness of
+each other counting as intersecting (E_c_touch, E_g_touch; see
+:mod:`tangle_gym.geometry.entanglement`).  Acrylic
 grains; vertical vibration as in the packing experiment; the container is 100 mm tall.
 """
 from __future__ import annotations
@@ -33,56 +36,65 @@ from .runner import same_runs, sources
 PAPER = {"E_c": {"a": 3.5, "b": -0.44}, "E_g": {"a": 3.5, "b": 0.57}}
 TASK_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "vibrate_time", "pour_batch_drop", "config_key"]
 SERIES_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "pour_batch_drop", "config_key"]
-RESULT_FIELDS = ["n_grains", "container_diameter", "E_c", "E_g", "E_c_final", "E_g_final", "n_samples", "healthy",
-                 "problems", "sim_s", "wall_s"]
+RESULT_FIELDS = ["n_grains", "container_diameter", "E_c", "E_g", "E_c_final", "E_g_final", "E_c_touch", "E_g_touch",
+                 "n_samples", "healthy", "problems", "sim_s", "wall_s"]
 
 
 def replica(n_corners, mass_g, replica, seed, preset, vibrate_time, pour_batch_drop="none", config_key=None,
             out_dir=None, sample_every=0.1) -> dict:
-    """One poured, vibrated cluster; E_c and E_g averaged over the vibration samples."""
+    """One poured, vibrated cluster; E_c and E_g averaged over the vibration samples, by the strict
+    criteria and (``E_c_touch``, ``E_g_touch``) with triangles within one grain thickness of each
+    other counting as intersecting (:func:`count_entanglements`' ``tolerance``)."""
     spec = GrainSpec(int(n_corners), material="acrylic")
     n = max(1, int(round(float(mass_g) / 1000 / spec.mass)))
     d_c = 5 * spec.diameter
     r = pour_and_vibrate(checked_config(preset, config_key), [spec] * n, d_c, 0.1, seed=int(seed),
                          vibrate_time=float(vibrate_time), sample_every=sample_every,
                          pour_batch_drop=batch_drop(pour_batch_drop))
-    series = [(t, count_entanglements(p)) for t, p in r.samples] or [(float(vibrate_time), None)]
+    samples = r.samples or [(float(vibrate_time), r.polylines)]
+    strict = [count_entanglements(p) for _, p in samples]
+    touch = [count_entanglements(p, tolerance=spec.thickness) for _, p in samples]
     final = count_entanglements(r.polylines)
-    ec = [e.E_c for _, e in series if e is not None] or [final.E_c]
-    eg = [e.E_g for _, e in series if e is not None] or [final.E_g]
-    if out_dir is not None:
+    if out_dir is not None and r.samples:
         task = dict(n_corners=n_corners, mass_g=mass_g, replica=replica, seed=seed, preset=preset,
                     pour_batch_drop=pour_batch_drop, config_key=config_key)
-        append_rows(Path(out_dir) / "entanglement_time.csv", SERIES_FIELDS + ["t", "E_c", "E_g"],
-                    [dict(task, t=round(t, 4), E_c=e.E_c, E_g=e.E_g) for t, e in series if e is not None])
-    return dict(n_grains=n, container_diameter=round(d_c, 5), E_c=round(float(np.mean(ec)), 4),
-                E_g=round(float(np.mean(eg)), 4), E_c_final=round(final.E_c, 4), E_g_final=round(final.E_g, 4),
-                n_samples=len(r.samples), healthy=int(r.health.ok), problems="; ".join(r.health.problems),
-                sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2))
+        append_rows(Path(out_dir) / "entanglement_time.csv", SERIES_FIELDS + ["t", "E_c", "E_g", "E_c_touch", "E_g_touch"],
+                    [dict(task, t=round(t, 4), E_c=e.E_c, E_g=e.E_g, E_c_touch=et.E_c, E_g_touch=et.E_g)
+                     for (t, _), e, et in zip(samples, strict, touch)])
+
+    def mean(es, k):
+        return round(float(np.mean([getattr(e, k) for e in es])), 4)
+
+    return dict(n_grains=n, container_diameter=round(d_c, 5), E_c=mean(strict, "E_c"), E_g=mean(strict, "E_g"),
+                E_c_final=round(final.E_c, 4), E_g_final=round(final.E_g, 4), E_c_touch=mean(touch, "E_c"),
+                E_g_touch=mean(touch, "E_g"), n_samples=len(r.samples), healthy=int(r.health.ok),
+                problems="; ".join(r.health.problems), sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2))
 
 
 def report(rows, out: Path, series: list[dict] | None = None) -> dict:
     """Print the table and fits of ``rows`` and save the plot in ``out``; ``series``: the time
     series rows to plot (default: ``out``'s ``entanglement_time.csv``), matched to ``rows`` by their task columns."""
     fits = {}
-    print("\nmean over the vibration (mean +- standard error over replicas)")
-    print(f"{'N_c':>4} {'grains':>6} {'E_c':>14} {'E_g':>14}")
+    keys = ("E_c", "E_g", "E_c_touch", "E_g_touch")
+    print("\nmean over the vibration (mean +- standard error over replicas); _touch: triangles within one "
+          "grain thickness count as intersecting")
+    print(f"{'N_c':>4} {'grains':>6} " + " ".join(f"{k:>15}" for k in keys))
     for c in sorted({int(r["n_corners"]) for r in rows}):
         sel = [r for r in rows if int(r["n_corners"]) == c]
         line = [f"{c:>4} {sel[0]['n_grains']:>6}"]
-        for k in ("E_c", "E_g"):
+        for k in keys:
             v = np.array([float(r[k]) for r in sel])
             se = v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else float("nan")
-            line.append(f"{v.mean():>7.3f} +-{se:>5.3f}")
+            line.append(f"{v.mean():>8.3f} +-{se:>5.3f}")
         print(" ".join(line))
     nc = np.array([float(r["n_corners"]) for r in rows])
-    for k in ("E_c", "E_g"):
+    for k in keys:
         y = np.array([float(r[k]) for r in rows])
         if len(np.unique(nc)) >= 2 and np.all(y > 0):
             a, b = fit_power(nc, y)
             fits[k] = {"a": a, "b": b}
             print()
-            print(compare_table(f"{k} = a N_c^b", fits[k], PAPER[k]))
+            print(compare_table(f"{k} = a N_c^b", fits[k], PAPER[k[:3]]))
     series = same_runs(read_rows(out / "entanglement_time.csv") if series is None else series, rows, SERIES_FIELDS)
     _plot(rows, series, fits, out / "entanglement.png")
     return fits
@@ -103,6 +115,8 @@ def _plot(rows, series, fits, path):
         cs = sorted({int(r["n_corners"]) for r in rows})
         m = [np.mean([float(r[k]) for r in rows if int(r["n_corners"]) == c]) for c in cs]
         ins.plot(cs, m, "o", ms=3, label="ours")
+        mt = [np.mean([float(r[k + "_touch"]) for r in rows if int(r["n_corners"]) == c]) for c in cs]
+        ins.plot(cs, mt, "s", ms=3, mfc="none", label="ours, within a thickness")
         x = np.linspace(1, 4, 30)
         ins.plot(x, PAPER[k]["a"] * x ** PAPER[k]["b"], "k--", lw=1, label="paper")
         if k in fits:

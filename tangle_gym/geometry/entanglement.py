@@ -13,6 +13,13 @@ right triangle.  Two corners of *different* grains are entangled when all of
 
 Polylines are world-frame vertex arrays in metres, one ``(V_i, 3)`` array per
 grain (``(V_i, 2)`` arrays are taken as lying in the plane z = 0).
+
+The triangles span the grains' centre lines, so (i) read strictly needs two
+grains' triangles to cross, which grains of finite thickness lying on each
+other (centre lines one thickness apart, triangles in parallel planes) never
+do.  ``tolerance`` (m) counts triangles closer than that as intersecting:
+the grain's thickness is the reading "touching grains' triangles intersect"
+(docs/reproduction.md, section 2, measures both).
 """
 from __future__ import annotations
 
@@ -21,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["Corners", "corner_triangles", "triangles_intersect", "Entanglement", "count_entanglements"]
+__all__ = ["Corners", "corner_triangles", "triangles_intersect", "triangle_distances", "Entanglement",
+           "count_entanglements"]
 
 
 @dataclass(frozen=True)
@@ -135,6 +143,72 @@ def triangles_intersect(A: np.ndarray, B: np.ndarray, rel_tol: float = 1e-9) -> 
     return ~separated.any(axis=1)
 
 
+def _segment_distances(p0, p1, q0, q1) -> np.ndarray:
+    """Distances between segments p0-p1 and q0-q1, pairwise ((P, 3) arrays; Ericson's clamped
+    closest points, degenerate segments allowed)."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a = np.einsum("px,px->p", d1, d1)
+    e = np.einsum("px,px->p", d2, d2)
+    f = np.einsum("px,px->p", d2, r)
+    c = np.einsum("px,px->p", d1, r)
+    b = np.einsum("px,px->p", d1, d2)
+    den = a * e - b * b
+    tiny = 1e-300
+    s = np.where(den > 1e-12 * np.maximum(a * e, tiny), np.clip((b * f - c * e) / np.maximum(den, tiny), 0, 1), 0.0)
+    t = np.where(e > tiny, (b * s + f) / np.maximum(e, tiny), 0.0)
+    # t outside [0, 1]: clamp it and recompute s for the clamped t
+    s = np.where(t < 0, np.where(a > tiny, np.clip(-c / np.maximum(a, tiny), 0, 1), 0.0), s)
+    s = np.where(t > 1, np.where(a > tiny, np.clip((b - c) / np.maximum(a, tiny), 0, 1), 0.0), s)
+    t = np.clip(t, 0, 1)
+    return np.linalg.norm(p0 + d1 * s[:, None] - (q0 + d2 * t[:, None]), axis=1)
+
+
+def _vertex_face_distances(V: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(P, 3): distance from each vertex of ``V`` (P, 3, 3) to the plane of triangle ``T`` (P, 3, 3)
+    where its projection falls inside ``T``, else inf (the edges cover the rest)."""
+    e0, e1 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
+    n = _unit(np.cross(e0, e1))
+    w = V - T[:, None, 0]
+    h = np.einsum("pvx,px->pv", w, n)
+    q = w - h[..., None] * n[:, None]
+    d00, d01, d11 = (np.einsum("px,px->p", x, y) for x, y in ((e0, e0), (e0, e1), (e1, e1)))
+    q0, q1 = np.einsum("pvx,px->pv", q, e0), np.einsum("pvx,px->pv", q, e1)
+    den = (d00 * d11 - d01 * d01)[:, None]
+    ok = den > 0
+    u = np.divide(d11[:, None] * q0 - d01[:, None] * q1, den, out=np.full_like(q0, -1.0), where=ok)
+    v = np.divide(d00[:, None] * q1 - d01[:, None] * q0, den, out=np.full_like(q0, -1.0), where=ok)
+    inside = (u >= 0) & (v >= 0) & (u + v <= 1)
+    return np.where(inside, np.abs(h), np.inf)
+
+
+def triangle_distances(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Euclidean distances between closed triangles, pairwise (0 where they intersect).
+
+    Two disjoint triangles' closest points lie on an edge of each, or are a vertex of one and
+    its projection inside the other: the least of the 9 edge-edge and 6 vertex-face distances.
+
+    Args:
+        A, B: arrays of shape ``(P, 3, 3)``.
+
+    Returns:
+        float array of shape ``(P,)`` (m).
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    hit = triangles_intersect(A, B)
+    out = np.zeros(len(A))
+    m = ~hit
+    if m.any():
+        a, b = A[m], B[m]
+        ia, ib = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+        ia, ib = ia.ravel(), ib.ravel()
+        ee = _segment_distances(a[:, ia].reshape(-1, 3), a[:, (ia + 1) % 3].reshape(-1, 3),
+                                b[:, ib].reshape(-1, 3), b[:, (ib + 1) % 3].reshape(-1, 3)).reshape(-1, 9)
+        vf = np.concatenate([_vertex_face_distances(a, b), _vertex_face_distances(b, a)], axis=1)
+        out[m] = np.minimum(ee.min(axis=1), vf.min(axis=1))
+    return out
+
+
 @dataclass(frozen=True)
 class Entanglement:
     """Result of :func:`count_entanglements`.
@@ -158,8 +232,9 @@ class Entanglement:
     pairs: list = field(default_factory=list)
 
 
-def entangled_corner_pairs(c: Corners) -> np.ndarray:
-    """Indices ``(P, 2)`` into the flattened corners of all entangled pairs (i < j)."""
+def entangled_corner_pairs(c: Corners, tolerance: float = 0.0) -> np.ndarray:
+    """Indices ``(P, 2)`` into the flattened corners of all entangled pairs (i < j); triangles
+    closer than ``tolerance`` (m) count as intersecting."""
     if len(c.grain) < 2:
         return np.zeros((0, 2), dtype=int)
     # Criterion (iii) bounds the distance by half the largest hypotenuse, so a
@@ -174,26 +249,33 @@ def entangled_corner_pairs(c: Corners) -> np.ndarray:
     keep &= dist < 0.5 * np.minimum(c.hypotenuse[i], c.hypotenuse[j])  # (iii)
     keep &= np.einsum("px,px->p", c.bisector[i], c.bisector[j]) < 0  # (ii)
     i, j = i[keep], j[keep]
-    hit = triangles_intersect(c.tri[i], c.tri[j])  # (i)
+    if tolerance > 0:
+        hit = triangle_distances(c.tri[i], c.tri[j]) <= tolerance  # (i), within the tolerance
+    else:
+        hit = triangles_intersect(c.tri[i], c.tri[j])  # (i)
     out = np.column_stack([i[hit], j[hit]])
     return out[np.lexsort((out[:, 1], out[:, 0]))] if len(out) else out
 
 
-def count_entanglements(polylines) -> Entanglement:
+def count_entanglements(polylines, tolerance: float = 0.0) -> Entanglement:
     """Count entangled corners and grains in a cluster (paper Fig. 1H, I).
 
     Args:
         polylines: sequence of world-frame vertex arrays (metres), one
             ``(V_i, 3)`` (or planar ``(V_i, 2)``) array per grain; the grain
             has ``V_i - 2`` corners.
+        tolerance: criterion (i) holds for triangles closer than this (m); 0:
+            they must intersect (the strict reading; see the module docstring).
 
     Returns:
         :class:`Entanglement`.  Corners of the same grain never count.
     """
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"tolerance must be a non-negative distance (m), got {tolerance!r}")
     polys = _as_polylines(polylines)
     n = len(polys)
     c = corner_triangles(polys)
-    pairs = entangled_corner_pairs(c)
+    pairs = entangled_corner_pairs(c, float(tolerance))
     K = len(c.grain)
     counts = np.bincount(pairs.ravel(), minlength=K) if K else np.zeros(0, dtype=int)
     per_corner = []
