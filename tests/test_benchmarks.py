@@ -2,6 +2,7 @@
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -120,3 +121,22 @@ def test_grain_model_probe_parses_grain_models_and_runs_one(capsys):
     assert main(["--packing", "--time", "0.05", "--type", "4", "--models", "round"]) == 0  # 160 grains
     row = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] == ["round"]]
     assert row[0][2:4] == ["all", "160"] and 0.02 < float(row[0][5]) < 0.7
+
+
+def test_entanglement_criteria_counts_agree_with_count_entanglements(capsys):
+    from entanglement_criteria import criteria, main
+
+    from tangle_gym.geometry import count_entanglements
+
+    rng = np.random.default_rng(0)
+    polys = []
+    for _ in range(40):  # L grains near each other, at random orientations
+        q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        polys.append(rng.random(3) * 0.02 + np.array([[0.01, 0, 0], [0, 0, 0], [0, 0.01, 0]]) @ q.T)
+    res = criteria(polys, [0.0, 0.0015])
+    e0, e1 = count_entanglements(polys).E_c, count_entanglements(polys, tolerance=0.0015).E_c
+    assert res["all, tol 0 mm"] == pytest.approx(e0) and res["all, tol 1.5 mm"] == pytest.approx(e1)
+    assert res["(iii)"] >= res["(iii)+(ii)"] >= res["all, tol 1.5 mm"] >= res["all, tol 0 mm"] and e1 > e0
+    assert main(["--types", "4", "--time", "0.05", "--mass-g", "0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "type 4: 5 grains" in out and "all, tol 1.5 mm" in out
