@@ -92,7 +92,7 @@ def test_bench_world_report_only_runs_nothing(tmp_path, capsys):
     assert not (tmp_path / "none.csv").exists()
 
 
-def test_grain_model_probe_parses_grain_models_and_runs_one(capsys):
+def test_grain_model_probe_parses_grain_models_and_runs_one(capsys, monkeypatch):
     from grain_model_probe import grain, main
 
     g = grain("beads,friction=1.0", 4)
@@ -110,8 +110,14 @@ def test_grain_model_probe_parses_grain_models_and_runs_one(capsys):
     assert [r[:2] for r in rows] == [["round", "35"], ["square", "35"], ["round", "90"], ["square", "90"]]
     assert all(0 <= int(r[4]) <= int(r[2]) for r in rows)  # escaped of the grains
     # every model at every preset variant, each under its own heading; a bad variant fails first
+    import grain_model_probe
+
+    seen, real = [], grain_model_probe.hourglass_escape
+    monkeypatch.setattr(grain_model_probe, "hourglass_escape",
+                        lambda cfg, *a, **kw: seen.append(cfg.solver.impratio) or real(cfg, *a, **kw))
     assert main(["--mass-g", "0.3", "--time", "0.1", "--models", "round", "--presets", "fast",
                  "fast:solver.impratio=10.0"]) == 0
+    assert seen == [1.0, 10.0]
     out = capsys.readouterr().out.splitlines()
     heads = [i for i, ln in enumerate(out) if ln.startswith("--- preset")]
     assert [out[i] for i in heads] == ["--- preset fast", "--- preset fast:solver.impratio=10.0"]
