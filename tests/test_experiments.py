@@ -84,8 +84,9 @@ def test_entanglement_quick_mode_outputs(tmp_path):
     assert len(rows) == 2 and set(entanglement.TASK_FIELDS + entanglement.RESULT_FIELDS) <= set(rows[0])
     for r in rows:
         assert 0 <= float(r["E_c"]) < 10 and 0 <= float(r["E_g"]) < 20 and int(r["n_samples"]) >= 4
-        # a tolerance only adds pairs
-        assert float(r["E_c_touch"]) >= float(r["E_c"]) and float(r["E_g_touch"]) >= float(r["E_g"])
+        # a tolerance only adds pairs, and grains resting on each other (triangles one thickness apart)
+        # add many (measured: 0.34 -> 0.63 for type 1, 0.02 -> 0.31 for type 4)
+        assert float(r["E_c_touch"]) > 1.5 * float(r["E_c"]) and float(r["E_g_touch"]) >= float(r["E_g"])
         # 5 g of acrylic grains in a container 5 grain diameters wide
         spec_mass = float(r["mass_g"]) / int(r["n_grains"])
         assert 0.02 < spec_mass < 0.3  # grams per grain: 0.042 (type 1) to 0.10 (type 4)
