@@ -18,10 +18,10 @@ import sys
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from tangle_gym.geometry import GrainSpec, corner_triangles, count_entanglements, triangle_distances
 from tangle_gym.geometry import triangles_intersect
+from tangle_gym.geometry.entanglement import candidate_corner_pairs
 from tangle_gym.world import default_config
 from tangle_gym.world.granular import pour_and_vibrate
 
@@ -30,11 +30,7 @@ def criteria(polylines, tolerances) -> dict:
     """Per-corner pair counts after each criterion (see the module docstring) of one pile."""
     c = corner_triangles(polylines)
     k = len(c.grain)
-    i, j = cKDTree(c.point).query_pairs(0.5 * float(c.hypotenuse.max()), output_type="ndarray").T
-    other = c.grain[i] != c.grain[j]
-    i, j = i[other], j[other]
-    near = np.linalg.norm(c.point[i] - c.point[j], axis=1) < 0.5 * np.minimum(c.hypotenuse[i], c.hypotenuse[j])
-    facing = near & (np.einsum("px,px->p", c.bisector[i], c.bisector[j]) < 0)
+    i, j, near, facing = candidate_corner_pairs(c)
     d = triangle_distances(c.tri[i[facing]], c.tri[j[facing]])
     top_a, top_b = c.tri[i[facing]].copy(), c.tri[j[facing]].copy()
     top_a[..., 2] = top_b[..., 2] = 0.0

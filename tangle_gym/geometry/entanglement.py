@@ -232,23 +232,33 @@ class Entanglement:
     pairs: list = field(default_factory=list)
 
 
+def candidate_corner_pairs(c: Corners) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Corner pairs (i < j) of different grains that criteria (iii) and (ii) judge.
+
+    Returns ``(i, j, near, facing)``: flattened corner indices of every pair of different
+    grains within half the largest hypotenuse, whether the pair passes (iii) (closer than half
+    the smaller hypotenuse), and whether it passes (iii) and (ii) (bisectors facing).
+    """
+    e = np.zeros(0, dtype=int)
+    if len(c.grain) < 2:
+        return e, e, e.astype(bool), e.astype(bool)
+    # Criterion (iii) bounds the distance by half the largest hypotenuse, so a
+    # k-d tree over corner points yields every candidate.
+    cand = cKDTree(c.point).query_pairs(0.5 * float(c.hypotenuse.max()), output_type="ndarray").reshape(-1, 2)
+    i, j = cand[:, 0], cand[:, 1]
+    other = c.grain[i] != c.grain[j]
+    i, j = i[other], j[other]
+    dist = np.linalg.norm(c.point[i] - c.point[j], axis=1)
+    near = dist < 0.5 * np.minimum(c.hypotenuse[i], c.hypotenuse[j])  # (iii)
+    facing = near & (np.einsum("px,px->p", c.bisector[i], c.bisector[j]) < 0)  # (ii)
+    return i, j, near, facing
+
+
 def entangled_corner_pairs(c: Corners, tolerance: float = 0.0) -> np.ndarray:
     """Indices ``(P, 2)`` into the flattened corners of all entangled pairs (i < j); triangles
     closer than ``tolerance`` (m) count as intersecting."""
-    if len(c.grain) < 2:
-        return np.zeros((0, 2), dtype=int)
-    # Criterion (iii) bounds the distance by half the largest hypotenuse, so a
-    # k-d tree over corner points yields every candidate.
-    tree = cKDTree(c.point)
-    cand = tree.query_pairs(0.5 * float(c.hypotenuse.max()), output_type="ndarray")
-    if len(cand) == 0:
-        return cand.reshape(0, 2)
-    i, j = cand[:, 0], cand[:, 1]
-    keep = c.grain[i] != c.grain[j]
-    dist = np.linalg.norm(c.point[i] - c.point[j], axis=1)
-    keep &= dist < 0.5 * np.minimum(c.hypotenuse[i], c.hypotenuse[j])  # (iii)
-    keep &= np.einsum("px,px->p", c.bisector[i], c.bisector[j]) < 0  # (ii)
-    i, j = i[keep], j[keep]
+    i, j, _, facing = candidate_corner_pairs(c)
+    i, j = i[facing], j[facing]
     if tolerance > 0:
         hit = triangle_distances(c.tri[i], c.tri[j]) <= tolerance  # (i), within the tolerance
     else:
