@@ -36,7 +36,7 @@ from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_exponential, pyplot
-from .runner import add_pour_option, add_report_only, checked_config, collect, sources
+from .runner import POUR_BATCH_DROP, add_pour_option, add_report_only, checked_config, collect, sources
 from .runner import pour_batch_drop as batch_drop
 
 PAPER = {"a": 0.31, "b": -0.43}
@@ -69,7 +69,7 @@ def plan(args) -> list[dict]:
     vib = 0.5 if args.quick else 10.0
     d_c = 0.05
     ck = default_config(args.preset).key()  # replicas of other physics are never reused on resume
-    pour = getattr(args, "pour_batch_drop", 0.1)
+    pour = getattr(args, "pour_batch_drop", POUR_BATCH_DROP)
     tasks = []
 
     def add(sweep, nc, mat, n, dc):

@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 __all__ = ["run_tasks", "read_rows", "append_rows", "checked_config", "finished_rows", "add_report_only", "collect",
-           "sources", "add_pour_option", "pour_batch_drop", "same_runs", "read_series"]
+           "sources", "add_pour_option", "pour_batch_drop", "same_runs", "read_series", "POUR_BATCH_DROP"]
 
 
 def read_rows(path) -> list[dict]:
@@ -118,6 +118,10 @@ def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, **
     return rows
 
 
+#: the granular experiments' pour: batches that fall at most this far (m; ``--pour-batch-drop``)
+POUR_BATCH_DROP = 0.1
+
+
 def add_pour_option(ap) -> None:
     """The granular experiments' ``--pour-batch-drop`` option; parses to a task's value (a height in
     m, or the string 'none'; see :func:`pour_batch_drop`)."""
@@ -129,8 +133,9 @@ def add_pour_option(ap) -> None:
         except ValueError as e:
             raise argparse.ArgumentTypeError(str(e)) from None
 
-    ap.add_argument("--pour-batch-drop", type=task_value, default=0.1, metavar="M",
-                    help="pour the grains in batches that fall at most about this far (m; default 0.1), or "
+    ap.add_argument("--pour-batch-drop", type=task_value, default=POUR_BATCH_DROP, metavar="M",
+                    help="pour the grains in batches that fall at most about this far "
+                         f"(m; default {POUR_BATCH_DROP}), or "
                          "'none': all at once from a column that reaches metres in a narrow container "
                          "(every granular result before this option; docs/reproduction.md, section 1)")
 
@@ -157,11 +162,12 @@ def same_runs(series: list[dict], rows: list[dict], fields) -> list[dict]:
         return tuple(str(r.get(f, "")) for f in fields)
 
     wanted = {key(r) for r in rows}
+    keys = [key(s) for s in series]
     src = {}
-    for s in series:
-        if key(s) in wanted:
-            src.setdefault(key(s), s.get("_file"))
-    return [s for s in series if key(s) in wanted and s.get("_file") == src[key(s)]]
+    for k, s in zip(keys, series):
+        if k in wanted:
+            src.setdefault(k, s.get("_file"))
+    return [s for k, s in zip(keys, series) if k in wanted and s.get("_file") == src[k]]
 
 
 def read_series(a, out_csv, name: str) -> list[dict]:
