@@ -96,6 +96,26 @@ def test_entanglement_quick_mode_outputs(tmp_path):
     assert (out / "entanglement.png").stat().st_size > 1000
 
 
+def test_entanglement_replica_without_samples_counts_its_final_pile(monkeypatch, tmp_path):
+    """A vibration shorter than the sampling interval leaves no samples: the replica's E_c and E_g
+    are then the final pile's (counted once), and no time series is written."""
+    from types import SimpleNamespace
+
+    from tangle_gym.experiments import entanglement
+    from tangle_gym.geometry import count_entanglements
+    from tangle_gym.world.health import HealthReport
+
+    rng = np.random.default_rng(0)
+    polylines = [np.cumsum(rng.normal(0, 0.005, (4, 3)), axis=0) + rng.uniform(0, 0.02, 3) for _ in range(60)]
+    fake = SimpleNamespace(samples=[], polylines=polylines, health=HealthReport(), sim_time=0.1, wall_time=0.1)
+    monkeypatch.setattr(entanglement, "pour_and_vibrate", lambda *a, **k: fake)
+    row = entanglement.replica(4, 1, 0, 0, "fast", 0.05, out_dir=tmp_path)
+    e = count_entanglements(polylines)
+    assert e.E_c > 0 and row["n_samples"] == 0
+    assert row["E_c"] == row["E_c_final"] == round(e.E_c, 4) and row["E_g"] == row["E_g_final"] == round(e.E_g, 4)
+    assert not (tmp_path / "entanglement_time.csv").exists()
+
+
 def test_escape_r2_and_quick_mode_outputs(tmp_path):
     from tangle_gym.experiments import escape
 
@@ -163,6 +183,9 @@ def test_granular_experiments_pour_in_batches_by_default(tmp_path, monkeypatch):
     series = [dict(n_corners="4", replica="0", pour_batch_drop=p, t="0.1") for p in ("0.1", "none")]
     assert same_runs(series, [dict(n_corners="4", replica="0", pour_batch_drop="0.1")],
                      ["n_corners", "replica", "pour_batch_drop"]) == series[:1]
+    # a replica killed between its series and its results row appended its series twice on resume
+    twice = [dict(n_corners="4", replica="0", t=t, _file="a") for t in ("0.1", "0.2", "0.1", "0.2")]
+    assert same_runs(twice, [dict(n_corners="4", replica="0")], ["n_corners", "replica"]) == twice[:2]
     # a time series of other columns (an older version) is refused, not appended to
     append_rows(tmp_path / "ts.csv", ["n_corners", "t"], [dict(n_corners=4, t=0.1)])
     with pytest.raises(ValueError, match="columns"):

@@ -54,7 +54,7 @@ def replica(n_corners, mass_g, replica, seed, preset, vibrate_time, pour_batch_d
     samples = r.samples or [(float(vibrate_time), r.polylines)]
     strict = [count_entanglements(p) for _, p in samples]
     touch = [count_entanglements(p, tolerance=spec.thickness) for _, p in samples]
-    final = count_entanglements(r.polylines)
+    final = count_entanglements(r.polylines) if r.samples else strict[0]  # no samples: strict[0] counted the final pile
     if out_dir is not None and r.samples:
         task = dict(n_corners=n_corners, mass_g=mass_g, replica=replica, seed=seed, preset=preset,
                     pour_batch_drop=pour_batch_drop, config_key=config_key)

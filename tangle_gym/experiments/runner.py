@@ -157,17 +157,22 @@ def pour_batch_drop(value) -> float | None:
 def same_runs(series: list[dict], rows: list[dict], fields) -> list[dict]:
     """The time-series rows of ``series`` that belong to the replicas ``rows`` (equal ``fields``:
     a replica's task columns that its time series also carries), each replica's from the first
-    file (series in ``series``' order) that has it, as :func:`finished_rows` takes rows."""
+    file (series in ``series``' order) that has it, as :func:`finished_rows` takes rows, and each
+    of its times (``t``) once: a replica killed after writing its series but before its results
+    row runs again on resume and appends the same series a second time."""
     def key(r):
         return tuple(str(r.get(f, "")) for f in fields)
 
     wanted = {key(r) for r in rows}
-    keys = [key(s) for s in series]
-    src = {}
-    for k, s in zip(keys, series):
-        if k in wanted:
-            src.setdefault(k, s.get("_file"))
-    return [s for k, s in zip(keys, series) if k in wanted and s.get("_file") == src[k]]
+    src, seen, out = {}, set(), []
+    for s in series:
+        k = key(s)
+        if k not in wanted or src.setdefault(k, s.get("_file")) != s.get("_file"):
+            continue
+        if (k, str(s.get("t", ""))) not in seen:
+            seen.add((k, str(s.get("t", ""))))
+            out.append(s)
+    return out
 
 
 def read_series(a, out_csv, name: str) -> list[dict]:
