@@ -339,3 +339,9 @@ def test_picking_grid_report_of_a_single_grain_count(tmp_path, capsys):
     out = capsys.readouterr().out
     assert t["N_c"] > 0.9 and "nan" not in out and "N_g: n/a" in out
     assert (tmp_path / "picking_grid.png").stat().st_size > 1000
+    # whole-nest picks (90 % or more of the targets) are counted per cell, and only where there are any
+    assert "whole]" not in out
+    rows += [dict(grain_type=3, target_type="spiky", n_targets=50, n_grains=100, picking_ratio=x) for x in (0.02, 0.9, 1.0)]
+    report(rows, tmp_path)
+    out = capsys.readouterr().out
+    assert "N_g=100: 0.640+-0.440 [2/3 whole]" in out and out.count("whole]") == 1

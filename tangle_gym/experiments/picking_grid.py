@@ -84,8 +84,13 @@ def trends(rows) -> dict:
     return out
 
 
+#: a pick of at least this share of the targets lifted the whole nest (non-spiky piles are bimodal:
+#: almost nothing or nearly all of it; docs/reproduction.md, section 4)
+WHOLE_NEST = 0.9
+
+
 def report(rows, out: Path):
-    print("\nPick / N_t, mean +- std over replicas")
+    print(f"\nPick / N_t, mean +- std over replicas [k/n whole: k of the n picks lifted {WHOLE_NEST:.0%} or more]")
     for tt in sorted({r["target_type"] for r in rows}):
         for nt in sorted({int(r["n_targets"]) for r in rows}):
             print(f"  {tt}, N_t = {nt}:")
@@ -95,7 +100,9 @@ def report(rows, out: Path):
                     v = [float(r["picking_ratio"]) for r in rows if r["target_type"] == tt and int(r["n_targets"]) == nt
                          and int(r["grain_type"]) == c and int(r["n_grains"]) == ng]
                     if v:
-                        cells.append(f"N_g={ng}: {np.mean(v):.3f}+-{np.std(v):.3f}")
+                        whole = sum(x >= WHOLE_NEST for x in v)
+                        cells.append(f"N_g={ng}: {np.mean(v):.3f}+-{np.std(v):.3f}"
+                                     + (f" [{whole}/{len(v)} whole]" if whole else ""))
                 print(f"    type {c}: " + ("  ".join(cells) or "not run"))
     t = trends(rows)
     print("\npaper's trends, as measured here (Spearman rho of the ratio with each factor; paper: N_c > 0, "
