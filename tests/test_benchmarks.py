@@ -146,3 +146,19 @@ def test_entanglement_criteria_counts_agree_with_count_entanglements(capsys):
     assert main(["--types", "4", "--time", "0.05", "--mass-g", "0.5"]) == 0
     out = capsys.readouterr().out
     assert "type 4: 5 grains" in out and "all, tol 1.5 mm" in out
+
+
+def test_drop_column_grows_with_the_grain_count(capsys):
+    """drop_column.py measures the pick's own grain placement: more grains, more layers, a taller
+    column; a layer of type-3 grains holds fewer grains than one of type 4 (larger grains)."""
+    from drop_column import column, main
+
+    from tangle_gym.world import World
+
+    w = World("fast")
+    c = {(t, n): column(w, t, n) for t in (3, 4) for n in (20, 60)}
+    for t in (3, 4):
+        assert c[t, 60]["layers"] > c[t, 20]["layers"] >= 1 and c[t, 60]["height"] > c[t, 20]["height"] > 0
+    assert c[3, 60]["layers"] > c[4, 60]["layers"]
+    assert main(["--types", "0", "--n-grains", "10", "--preset", "fast"]) == 0
+    assert "lowest grain lands at 1.40 m/s" in capsys.readouterr().out
