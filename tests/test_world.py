@@ -10,6 +10,7 @@ from tangle_gym.world import (HealthMonitor, PickParams, World, build_scene, def
 from tangle_gym.world.hard_cases import HARD_CASES, run_hard_case
 from tangle_gym.world.health import HealthReport, PhaseHealth
 from tangle_gym.world.scene import GRAIN, MAGNET, STATIC, TARGET, new_spec
+from tangle_gym.world.protocol import _grain_tops
 
 CFG = default_config("fast")
 
@@ -557,9 +558,38 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
     for bad in (-1, 2.5):
         with pytest.raises(ValueError, match="noslip_iterations"):
             dataclasses.replace(CFG.solver, noslip_iterations=bad)
+    for bad in (1, "yes", None):
+        with pytest.raises(ValueError, match="drop_in_layers"):
+            dataclasses.replace(CFG.protocol, drop_in_layers=bad)
     # the friction probes reach MuJoCo's options
     m = new_spec(CFG.replace(solver=dataclasses.replace(CFG.solver, impratio=10.0, noslip_iterations=4))).compile()
     assert (m.opt.impratio, m.opt.noslip_iterations) == (10.0, 4)
+
+
+def test_a_layered_drop_lets_every_grain_fall_about_the_drop_height():
+    """``ProtocolConfig.drop_in_layers``: a tall column (100 type-3 grains: 20 layers, 0.37 m) released
+    at once lands its top grains at about 3 m/s; a layer at a time, from the drop height above what
+    was released before, no grain goes much faster than the 1.4 m/s of a 0.1 m fall.  Every
+    grain is released and lands (none left hanging in the column), and the cached scene gets its
+    contacts back."""
+    layered = CFG.replace(protocol=dataclasses.replace(CFG.protocol, drop_in_layers=True))
+    speed, tops = {}, {}
+    for cfg in (CFG, layered):
+        w = World(cfg)
+        pile = w.pile(0, "spiky", 6)
+        params = PickParams(GrainSpec(3), grain_count=100)
+        scene = w.scene(pile, params)
+        contype = scene.model.geom_contype.copy()
+        seen = []
+        r = w.pick(pile, params, seed=0, observer=lambda ph, sc, d: seen.append(
+            float(_grain_tops(sc, d).max())) if ph == "approach" else None)
+        drop = next(ph for ph in r.health.phases if ph.phase == "drop")
+        assert drop.ok and np.array_equal(scene.model.geom_contype, contype)
+        speed[cfg.protocol.drop_in_layers] = drop.max_speed
+        tops[cfg.protocol.drop_in_layers] = seen[0]
+    assert speed[False] > 2.7 and speed[True] < 2.2, speed
+    # after the drop the grains lie on the pile, not in the air: the heap's top is as low either way
+    assert tops[True] < 0.08 and abs(tops[True] - tops[False]) < 0.02, tops
 
 
 def test_impact_sub_steps_run_their_own_iterations_and_give_the_phase_its_own_back():

@@ -311,8 +311,16 @@ class ProtocolConfig:
     #: change the count, and its contacts were most of a hold step's cost.  Off in
     #: ``reference`` (the converged setting) and ``naive``
     freeze_left_behind: bool = False
+    #: release the drop's grain column a layer at a time, each layer ``drop_height`` above what
+    #: has already been released, so that every grain falls about the drop height (False: the
+    #: whole column at once, its lowest grain ``drop_height`` above the pile, so the upper
+    #: layers fall further: up to 0.86 m for 200 type-3 grains; ``benchmarks/drop_column.py``).
+    #: A probe (session 9), used by no preset yet
+    drop_in_layers: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.drop_in_layers, (bool, np.bool_)):
+            raise ValueError(f"ProtocolConfig.drop_in_layers must be True or False, got {self.drop_in_layers!r}")
         for n in ("pour_time", "shake_time", "settle_time", "drop_settle_time", "hold_time", "max_approach_time",
                   "curl_time"):
             v = getattr(self, n)
@@ -343,7 +351,8 @@ class HealthConfig:
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
 #: caches and result rows of configs that do not use it stay valid (tested)
 _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None,
-                ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0}
+                ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0,
+                ("protocol", "drop_in_layers"): False}
 
 
 @dataclass(frozen=True)

@@ -531,6 +531,74 @@ class _LeftBehind:
         m.body_conaffinity[:] = self.body_conaffinity
 
 
+class _LayeredDrop:
+    """The drop's grain column released a layer at a time (``ProtocolConfig.drop_in_layers``).
+
+    Layer 0 falls as placed; layer k is released ``k * dt`` later, moved down (or up) so that it
+    lies as far above the highest grain top released so far as layer 0 lay above the pile's
+    surface, with layer 0's downward speed: every layer falls about the drop height, onto what
+    has landed before it.  ``dt`` is the time a released layer takes to fall one layer spacing, so
+    the layers stream down at the rate the column would have.  Layers not yet released wait where
+    they were placed, held still and without collisions.  Call as ``control(d, t)`` before every
+    step; :meth:`restore` gives the (cached, reused) model its contacts back."""
+
+    def __init__(self, scene: Scene, pos: np.ndarray, v0: float, surface: float):
+        m = scene.model
+        self.scene, self.m, self.v0, self.surface = scene, m, float(v0), float(surface)
+        self.z = pos[:, 2].copy()
+        z = np.round(self.z, 9)
+        self.levels = np.unique(z)
+        self.layers = [np.flatnonzero(z == lv) for lv in self.levels]
+        g = scene.cfg.solver.gravity
+        self.spacing = float(np.diff(self.levels).min()) if len(self.levels) > 1 else 0.0
+        self.dt = (np.sqrt(self.v0 ** 2 + 2 * g * self.spacing) - self.v0) / g
+        self.t_last = self.dt * (len(self.layers) - 1)
+        self.geoms = [np.flatnonzero(m.geom_bodyid == b) for b in scene.grain_body]
+        self.contype, self.conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+        self.hq = scene.grain_qadr[:, None] + np.arange(7)  # (N_g, 7) free-joint qpos, (N_g, 6) dofs
+        self.hv = scene.grain_dadr[:, None] + np.arange(6)
+        self.next = 1
+        for i in np.concatenate(self.layers[1:]) if len(self.layers) > 1 else []:
+            m.geom_contype[self.geoms[i]] = m.geom_conaffinity[self.geoms[i]] = 0
+        self.q_wait = None
+
+    def _wait_indices(self, d):
+        wait = np.concatenate(self.layers[self.next:]) if self.next < len(self.layers) else np.zeros(0, int)
+        self.wq, self.wv = self.hq[wait].ravel(), self.hv[wait].ravel()
+        self.q_wait = d.qpos[self.wq].copy()
+
+    def __call__(self, d, t: float):
+        if self.q_wait is None:
+            self._wait_indices(d)
+        released = False
+        while self.next < len(self.layers) and t >= self.next * self.dt - 1e-12:
+            self._release(d, self.next)
+            self.next += 1
+            released = True
+        if released:
+            self._wait_indices(d)
+        if self.wq.size:
+            d.qpos[self.wq] = self.q_wait
+            d.qvel[self.wv] = 0.0
+
+    def _release(self, d, k: int):
+        m = self.m
+        mujoco.mj_kinematics(m, d)  # the released grains' current poses (a function of qpos only)
+        before = np.concatenate(self.layers[:k])
+        top = max(self.surface, float(_grain_tops(self.scene, d)[before].max()))
+        shift = top - self.surface - (self.levels[k] - self.levels[0])
+        for i in self.layers[k]:
+            d.qpos[self.hq[i, 2]] = self.z[i] + shift
+            d.qvel[self.hv[i]] = 0.0
+            d.qvel[self.hv[i, 2]] = -self.v0
+            m.geom_contype[self.geoms[i]] = self.contype[self.geoms[i]]
+            m.geom_conaffinity[self.geoms[i]] = self.conaffinity[self.geoms[i]]
+
+    def restore(self):
+        self.m.geom_contype[:] = self.contype
+        self.m.geom_conaffinity[:] = self.conaffinity
+
+
 # ----------------------------------------------------------------------------- pick
 def picked_targets(link_pos: np.ndarray, rim_height: float, clearance: float = _PICK_CLEARANCE) -> np.ndarray:
     """The pick rule: a target is picked when *every* one of its link centres (centres of
@@ -601,13 +669,14 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     gap = 0.002
     ext = _grain_extent(scene)
     p = cfg.protocol
+    surface = pile.top + cfg.targets.thickness / 2
     if p.analytic_free_fall:
-        pos, quat = _place_grains(scene, rng, pile.top + cfg.targets.thickness / 2 + gap, ext)
+        pos, quat = _place_grains(scene, rng, surface + gap, ext)
         fall = max(params.drop_height - gap, 0.0)
         v0 = np.sqrt(2 * g * fall)
         times["free_fall"] = float(v0 / g)
     else:  # release at the drop height and simulate the fall
-        pos, quat = _place_grains(scene, rng, pile.top + cfg.targets.thickness / 2 + max(params.drop_height, gap), ext)
+        pos, quat = _place_grains(scene, rng, surface + max(params.drop_height, gap), ext)
         fall = v0 = 0.0
         times["free_fall"] = 0.0
     for i in range(scene.n_grains):
@@ -622,9 +691,13 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     def grains_still(d):
         return float(np.abs(d.qvel[gd]).max()) < 0.03
 
-    column = pos[:, 2].max() - pos[:, 2].min()
+    layered = _LayeredDrop(scene, pos, v0, surface) if p.drop_in_layers else None
+    column = pos[:, 2].max() - pos[:, 2].min() if layered is None else layered.spacing
     t_col = column / max(v0, 0.3) + np.sqrt(2 * column / g)
     t_min = p.drop_settle_time
+    if layered is not None:  # the last layer is released t_last after the first
+        t_col += layered.t_last
+        t_min += layered.t_last
     if not p.analytic_free_fall:
         t_fall = float(np.sqrt(2 * max(params.drop_height, gap) / g))
         t_col += t_fall
@@ -635,8 +708,12 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     # every pick sets the iterations of its phases itself (the scene is cached and reused)
     m.opt.iterations = cfg.solver.settle_iterations or cfg.solver.iterations
 
-    times["drop"] = _run(scene, data, mon, "drop", p.drop_settle_time + t_col + 0.5, rep, until=grains_still,
-                         min_time=t_min, observer=observer, fine_while=impacting)
+    try:
+        times["drop"] = _run(scene, data, mon, "drop", p.drop_settle_time + t_col + 0.5, rep, control=layered,
+                             until=grains_still, min_time=t_min, observer=observer, fine_while=impacting)
+    finally:
+        if layered is not None:
+            layered.restore()
 
     # --- approach: descend until the face is press_depth below the top of the grains under the disk
     mi = scene.magnet_mocap
