@@ -289,6 +289,30 @@ def test_strand_settles_without_exploding(curled):
     assert np.abs(d.qvel).max() < 0.5
 
 
+def test_a_grain_hooked_over_the_rim_is_not_in_the_wall_but_one_through_it_is():
+    """The wall check reads the grains' centre lines, not their centres of mass: a U hanging over the
+    rim (one leg inside, one outside, its base above the rim) has its centre in the wall ring below
+    the rim (grid picks were flagged so), yet nothing of it is in the wall; lowered by a centimetre,
+    its base runs through the wall."""
+    from scipy.spatial.transform import Rotation
+
+    sc = build_scene(CFG, [GrainSpec(2)])
+    d = mujoco.MjData(sc.model)
+    a = sc.grain_qadr[0]
+    # local y (the legs' spacing) radial, local x (legs to base) up: base on top, legs hanging down
+    d.qpos[a + 3:a + 7] = Rotation.from_matrix([[0, 1, 0], [0, 0, 1], [1, 0, 0]]).as_quat(scalar_first=True)
+    mon = HealthMonitor(sc)
+    r_wall, rim = CFG.container.diameter / 2 + CFG.container.wall_thickness / 2, CFG.container.height
+    for z, flagged in ((rim - 0.004, 0), (rim - 0.014, 1)):
+        d.qpos[a:a + 3] = [r_wall, 0, z]  # base at z + 5 mm, legs 5 mm either side of the wall's middle
+        mujoco.mj_kinematics(sc.model, d)
+        v = sc.grain_local_vertices[0] @ d.xmat[sc.grain_body[0]].reshape(3, 3).T + d.xpos[sc.grain_body[0]]
+        assert np.allclose(sorted(set(np.round(v[:, 0], 6))), [r_wall - 0.005, r_wall + 0.005])  # legs straddle it
+        assert np.isclose(v[:, 2].max(), z + 0.005)
+        mon.begin(d, "wall")
+        assert mon.end(d).grains_in_wall == flagged, z
+
+
 def test_health_monitor_flags_bad_states():
     sc = build_scene(CFG, [GrainSpec(1)])
     d = mujoco.MjData(sc.model)

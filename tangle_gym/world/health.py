@@ -2,8 +2,8 @@
 
 Watches, for each phase: MuJoCo warnings (``data.warning``), NaN/inf in the
 state, kinetic blow-up (a body faster than ``HealthConfig.max_speed``),
-bodies outside the world box or below the floor, grains inside the container
-wall, and the deepest contact penetration, both in metres and relative to the
+bodies outside the world box or below the floor, grains whose centre line
+passes through the container wall, and the deepest contact penetration, both in metres and relative to the
 two geoms' combined half-thicknesses (``penetration_ratio``: at 1 the centre
 lines or mid-planes of the two bodies meet, the point where one body can pass
 through the other, i.e. tunnel).  Reports are returned with every
@@ -104,6 +104,19 @@ class HealthMonitor:
             sel = gt == t
             half[sel] = h[sel]
         self.half_thickness = half
+        # points along every grain's centre line (body frame, at most a thickness apart) for the wall
+        # check: a grain's centre of mass is no test, a hooked U or zigzag hanging over the rim has
+        # its centre in the wall ring, below the rim, with every segment outside the wall (seen)
+        pts, owner, radius = [], [], []
+        for k, (v, gs) in enumerate(zip(scene.grain_local_vertices, scene.grain_specs)):
+            for a, b in zip(v[:-1], v[1:]):
+                n = int(np.ceil(np.linalg.norm(b - a) / gs.thickness)) + 1
+                pts.append(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a))
+                owner += [k] * n
+                radius += [gs.thickness / 2] * n
+        self._line_pts = np.concatenate(pts) if pts else np.zeros((0, 3))
+        self._line_grain = np.array(owner, int)
+        self._line_radius = np.array(radius)
         self._phase = None
         self._warn0 = None
 
@@ -148,12 +161,15 @@ class HealthMonitor:
             p.escaped = int(outside.sum())
             p.below_floor = int((x[:, 2] < self.floor_z - 0.002).sum())
         sc = self.scene
-        if sc.n_grains:
-            # a grain whose centre is inside the wall ring below the rim went through the wall
-            g = data.xpos[sc.grain_body]
+        if sc.n_grains and self._line_grain.size:
+            # a grain with a point of its centre line inside the wall (deeper than its own radius from
+            # the wall's faces, below the rim) went through the wall
+            b = sc.grain_body[self._line_grain]
+            x = data.xpos[b] + np.einsum("nij,nj->ni", data.xmat[b].reshape(-1, 3, 3), self._line_pts)
             cpos = data.mocap_pos[sc.container_mocap]
-            r = np.hypot(g[:, 0] - cpos[0], g[:, 1] - cpos[1])
-            t = sc.cfg.container.wall_thickness
-            p.grains_in_wall = int(((r > self.r_in) & (r < self.r_in + t) & (g[:, 2] < self.wall_h)).sum())
+            r = np.hypot(x[:, 0] - cpos[0], x[:, 1] - cpos[1])
+            h, t = self._line_radius, sc.cfg.container.wall_thickness
+            inside = (r > self.r_in + h) & (r < self.r_in + t - h) & (x[:, 2] < self.wall_h - h)
+            p.grains_in_wall = int(np.unique(self._line_grain[inside]).size)
         self._phase = None
         return p
