@@ -3,11 +3,11 @@
 Watches, for each phase: MuJoCo warnings (``data.warning``), NaN/inf in the
 state, kinetic blow-up (a body faster than ``HealthConfig.max_speed``),
 bodies outside the world box or below the floor, grains whose centre line
-passes through the container wall, and the deepest contact penetration, both in metres and relative to the
-two geoms' combined half-thicknesses (``penetration_ratio``: at 1 the centre
-lines or mid-planes of the two bodies meet, the point where one body can pass
-through the other, i.e. tunnel).  Reports are returned with every
-result, never discarded.
+passes through the container wall, and the deepest contact penetration, both
+in metres and relative to the two geoms' combined half-thicknesses
+(``penetration_ratio``: at 1 the centre lines or mid-planes of the two bodies
+meet, the point where one body can pass through the other, i.e. tunnel).
+Reports are returned with every result, never discarded.
 """
 from __future__ import annotations
 
