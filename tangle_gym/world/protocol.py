@@ -558,8 +558,6 @@ class _LayeredDrop:
         self.hq = scene.grain_qadr[:, None] + np.arange(7)  # (N_g, 7) free-joint qpos, (N_g, 6) dofs
         self.hv = scene.grain_dadr[:, None] + np.arange(6)
         self.next = 1
-        for i in np.concatenate(self.layers[1:]) if len(self.layers) > 1 else []:
-            m.geom_contype[self.geoms[i]] = m.geom_conaffinity[self.geoms[i]] = 0
         self.q_wait = None
 
     def _wait_indices(self, d):
@@ -568,7 +566,9 @@ class _LayeredDrop:
         self.q_wait = d.qpos[self.wq].copy()
 
     def __call__(self, d, t: float):
-        if self.q_wait is None:
+        if self.q_wait is None:  # the first step: the layers above the first stop colliding and wait
+            for i in np.concatenate(self.layers[1:]) if len(self.layers) > 1 else []:
+                self.m.geom_contype[self.geoms[i]] = self.m.geom_conaffinity[self.geoms[i]] = 0
             self._wait_indices(d)
         released = False
         while self.next < len(self.layers) and t >= self.next * self.dt - 1e-12:
