@@ -107,15 +107,13 @@ def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_fl
     poured, falls and comes to rest (a ``pour`` phase each) before the next.  Grains not yet
     released wait without colliding, held still at the world's centre line below its ceiling.
     No grain falls more than about ``batch_drop``."""
-    from .protocol import _grain_extent, _grain_tops
+    from .protocol import _grain_extent, _grain_indices, _grain_tops
 
     m = scene.model
     ext = _grain_extent(scene)
     cfg = _allow_free_fall(scene, batch_drop + 2 * ext.max())
-    geoms = [np.flatnonzero(m.geom_bodyid == b) for b in scene.grain_body]
+    geoms, hq, hv = _grain_indices(scene)
     contype, conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
-    hq = scene.grain_qadr[:, None] + np.arange(7)  # (N_g, 7) free-joint qpos and (N_g, 6) dof indices
-    hv = scene.grain_dadr[:, None] + np.arange(6)
     park = [0.0, 0.0, 0.9 * cfg.health.world_height, 1.0, 0.0, 0.0, 0.0]
     left = list(np.argsort(pos[:, 2], kind="stable"))
     held = np.ones(scene.n_grains, bool)

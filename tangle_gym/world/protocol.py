@@ -275,6 +275,14 @@ def _place_grains(scene: Scene, rng: np.random.Generator, bottom: float,
     return np.column_stack([xy, z]), rot.as_quat(scalar_first=True)
 
 
+def _grain_indices(scene: Scene) -> tuple[list, np.ndarray, np.ndarray]:
+    """Per grain: its geoms (a list of index arrays), its free joint's (N_g, 7) qpos and (N_g, 6)
+    dof indices (for holding grains in place and switching their contacts off and on)."""
+    m = scene.model
+    geoms = [np.flatnonzero(m.geom_bodyid == b) for b in scene.grain_body]
+    return geoms, scene.grain_qadr[:, None] + np.arange(7), scene.grain_dadr[:, None] + np.arange(6)
+
+
 def _grain_tops(scene: Scene, data) -> np.ndarray:
     """(N_g,) height of each grain's highest surface point (m)."""
     if not scene.n_grains:
@@ -553,10 +561,8 @@ class _LayeredDrop:
         self.spacing = float(np.diff(self.levels).min()) if len(self.levels) > 1 else 0.0
         self.dt = (np.sqrt(self.v0 ** 2 + 2 * g * self.spacing) - self.v0) / g
         self.t_last = self.dt * (len(self.layers) - 1)
-        self.geoms = [np.flatnonzero(m.geom_bodyid == b) for b in scene.grain_body]
+        self.geoms, self.hq, self.hv = _grain_indices(scene)
         self.contype, self.conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
-        self.hq = scene.grain_qadr[:, None] + np.arange(7)  # (N_g, 7) free-joint qpos, (N_g, 6) dofs
-        self.hv = scene.grain_dadr[:, None] + np.arange(6)
         self.next = 1
         self.q_wait = None
 
