@@ -169,8 +169,9 @@ def same_runs(series: list[dict], rows: list[dict], fields) -> list[dict]:
         k = key(s)
         if k not in wanted or src.setdefault(k, s.get("_file")) != s.get("_file"):
             continue
-        if (k, str(s.get("t", ""))) not in seen:
-            seen.add((k, str(s.get("t", ""))))
+        kt = (k, str(s.get("t", "")))
+        if kt not in seen:
+            seen.add(kt)
             out.append(s)
     return out
 
