@@ -6,6 +6,8 @@ stable-baselines3 model, so every evaluation treats them alike.
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 __all__ = ["ScriptedPicker", "RandomPolicy"]
@@ -42,10 +44,12 @@ class ScriptedPicker:
 
 
 class RandomPolicy:
-    """Uniform random actions from the env's action space, seeded."""
+    """Uniform random actions from the env's action space, seeded.  The policy samples from its
+    own copy of the space, so it neither reseeds the env's space nor shares its stream with
+    another policy on the same env."""
 
     def __init__(self, env, seed: int = 0):
-        self.space = env.action_space
+        self.space = copy.deepcopy(env.action_space)
         self.space.seed(seed)
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = False):

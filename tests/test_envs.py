@@ -219,11 +219,29 @@ def test_save_video_of_a_pick(tmp_path):
 
 
 @pytest.mark.slow
-def test_scripted_beats_random_on_same_seeds():
+def test_scripted_picker_with_cornered_grains_beats_bars_on_same_seeds():
+    """The paper's central contrast through the env and the evaluation: the fixed procedure with
+    type-4 grains picks more than the same procedure with type-0 bars, on the same piles and seeds.
+    (Against the random policy no claim is made: picks are bimodal, and 4 episodes cannot resolve
+    it; 8 episodes at pick physics 0.3.0 gave 17.0 +- 11.6 against 8.4 +- 10.9, docs/rl.md.)"""
     kw = dict(n_targets_range=(30, 30), target_type="spiky", preset="fast", pile_pool=2)
     from baselines.evaluate import evaluate
 
     probe = gym.make("TanglePick-v0", **kw)
     s = evaluate("TanglePick-v0", ScriptedPicker(probe, grain_count=100), 4, seed=0, env_kwargs=kw)
-    r = evaluate("TanglePick-v0", RandomPolicy(probe, seed=0), 4, seed=0, env_kwargs=kw)
-    assert s["summary"]["picked"]["mean"] > r["summary"]["picked"]["mean"], (s["summary"], r["summary"])
+    bars = evaluate("TanglePick-v0", ScriptedPicker(probe, grain_type=0, grain_count=100), 4, seed=0, env_kwargs=kw)
+    for run in (s, bars):
+        assert len(run["rows"]) == 4 and run["summary"]["healthy_episodes"] == 4, run["summary"]
+        assert run["summary"]["picked"]["mean"] == pytest.approx(np.mean([r["picked"] for r in run["rows"]]))
+    assert s["summary"]["picked"]["mean"] > bars["summary"]["picked"]["mean"] + 3, (s["rows"], bars["rows"])
+
+
+def test_random_policy_is_seeded_and_inside_the_action_space():
+    probe = gym.make("TanglePick-v0", n_targets_range=(30, 30), preset="fast")
+    a, b = RandomPolicy(probe, seed=3), RandomPolicy(probe, seed=3)
+    obs = np.zeros(probe.observation_space.shape, np.float32)
+    acts = [a.predict(obs)[0] for _ in range(5)]
+    assert all(probe.action_space.contains(x) for x in acts)
+    assert all(np.array_equal(x, b.predict(obs)[0]) for x in acts)
+    assert not np.array_equal(acts[0], acts[1])
+    assert a.predict(np.zeros((3,) + probe.observation_space.shape, np.float32))[0].shape == (3, 5)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tangle_gym.geometry import ACRYLIC, STEEL, GrainSpec
-from tangle_gym.world import (HealthMonitor, PickParams, World, build_scene, default_config, magnet_force,
+from tangle_gym.world import (PRESETS, HealthMonitor, PickParams, World, build_scene, default_config, magnet_force,
                               make_pile, picked_targets)
 from tangle_gym.world.hard_cases import HARD_CASES, run_hard_case
 from tangle_gym.world.health import HealthReport, PhaseHealth
@@ -556,22 +556,36 @@ def test_left_behind_rule_on_constructed_states():
 
 
 def test_config_fields_at_their_neutral_value_leave_the_key_alone():
-    """Knobs added after results were recorded enter the key only when used, so that the
-    reference preset's cached piles and result rows stay valid (and stay apart from users')."""
-    from tangle_gym.world.config import _KEY_NEUTRAL
+    """Knobs added after results were recorded enter the keys only when used, so that the
+    reference preset's cached piles and result rows stay valid (and stay apart from users');
+    pick-only knobs never enter the settle key (piles, granular runs)."""
+    from tangle_gym.world import config as C
 
     ref = default_config("reference")
-    for (sub, name), neutral in _KEY_NEUTRAL.items():
-        assert getattr(getattr(ref, sub), name) == neutral
-        value = 7 if neutral is None else (not neutral) if isinstance(neutral, bool) else 2 * neutral + 1
-        used = ref.replace(**{sub: dataclasses.replace(getattr(ref, sub), **{name: value})})
-        assert used.key() != ref.key(), (sub, name)
-    # the key the reference rows in docs/data/accuracy.csv were recorded with (97 s a pick); a
-    # version bump changes every key on purpose, and then this pin moves with it
-    import tangle_gym
 
-    if tangle_gym.__version__ == "0.2.0":
-        assert ref.key() == "349df957feac6f41de30"
+    def changed(sub, name, value):
+        return ref.replace(**{sub: dataclasses.replace(getattr(ref, sub), **{name: value})})
+
+    def other(v):
+        return 7 if v is None else (not v) if isinstance(v, bool) else 2 * v + 1
+
+    for (sub, name), neutral in C._KEY_NEUTRAL.items():
+        if (sub, name) in C._NOT_IN_SETTLE:
+            continue
+        assert getattr(getattr(ref, sub), name) == neutral
+        used = changed(sub, name, other(neutral))
+        assert used.key() != ref.key() and used.settle_key() != ref.settle_key(), (sub, name)
+    for (sub, name), pinned in C._NOT_IN_SETTLE.items():
+        used = changed(sub, name, other(getattr(getattr(ref, sub), name)))
+        assert used.settle_key() == ref.settle_key() and used.pile_key(50, "spiky", 0) == ref.pile_key(50, "spiky", 0)
+        assert used.key() != ref.key(), (sub, name)
+    assert changed("magnet", "strength", 5.0).settle_key() != ref.settle_key()  # the pinned list only
+    # the settle key the reference piles and every granular row were recorded with (until 0.2.0
+    # the one key of everything), and the pick key of pick physics 0.3.0; a physics bump moves
+    # one of them on purpose, and then its pin moves with it
+    if (C.SETTLE_PHYSICS, C.PICK_PHYSICS) == ("0.2.0", "0.3.0"):
+        assert ref.settle_key() == "349df957feac6f41de30"
+        assert ref.key() == "068640f9cef1f57da880"
     with pytest.raises(ValueError):
         dataclasses.replace(CFG.solver, settle_iterations=0)
     with pytest.raises(ValueError, match="impact_iterations"):
@@ -596,9 +610,10 @@ def test_a_layered_drop_lets_every_grain_fall_about_the_drop_height():
     was released before, no grain goes much faster than the 1.4 m/s of a 0.1 m fall.  Every
     grain is released and lands (none left hanging in the column), and the cached scene gets its
     contacts back."""
-    layered = CFG.replace(protocol=dataclasses.replace(CFG.protocol, drop_in_layers=True))
+    assert CFG.protocol.drop_in_layers and all(default_config(p).protocol.drop_in_layers for p in PRESETS)
+    column = CFG.replace(protocol=dataclasses.replace(CFG.protocol, drop_in_layers=False))
     speed, tops = {}, {}
-    for cfg in (CFG, layered):
+    for cfg in (column, CFG):
         w = World(cfg)
         pile = w.pile(0, "spiky", 6)
         params = PickParams(GrainSpec(3), grain_count=100)

@@ -31,7 +31,7 @@ from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_power, pyplot
 from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, read_series
 from .runner import pour_batch_drop as batch_drop
-from .runner import same_runs, sources
+from .runner import run_key, same_runs, sources
 
 PAPER = {"E_c": {"a": 3.5, "b": -0.44}, "E_g": {"a": 3.5, "b": 0.57}}
 TASK_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "vibrate_time", "pour_batch_drop", "config_key"]
@@ -48,7 +48,7 @@ def replica(n_corners, mass_g, replica, seed, preset, vibrate_time, pour_batch_d
     spec = GrainSpec(int(n_corners), material="acrylic")
     n = max(1, int(round(float(mass_g) / 1000 / spec.mass)))
     d_c = 5 * spec.diameter
-    r = pour_and_vibrate(checked_config(preset, config_key), [spec] * n, d_c, 0.1, seed=int(seed),
+    r = pour_and_vibrate(checked_config(preset, config_key, settled=True), [spec] * n, d_c, 0.1, seed=int(seed),
                          vibrate_time=float(vibrate_time), sample_every=sample_every,
                          pour_batch_drop=batch_drop(pour_batch_drop))
     samples = r.samples or [(float(vibrate_time), r.polylines)]
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     mass, vib = (5.0, 0.5) if a.quick else (20.0, 10.0)
-    ck = default_config(a.preset).key()  # replicas of other physics are never reused on resume
+    ck = run_key(default_config(a.preset), settled=True)  # replicas of other physics are never reused on resume
     tasks = [dict(n_corners=c, mass_g=mass, replica=k, seed=a.seed + k, preset=a.preset, vibrate_time=vib,
                   pour_batch_drop=a.pour_batch_drop, config_key=ck) for c in a.types for k in range(a.replicas)]
     from functools import partial

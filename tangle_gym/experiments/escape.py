@@ -30,7 +30,7 @@ from ..world.granular import hourglass_escape
 from .fitting import compare_table, fit_exponential, fit_power, pyplot
 from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, read_series
 from .runner import pour_batch_drop as batch_drop
-from .runner import same_runs, sources
+from .runner import run_key, same_runs, sources
 
 PAPER = {"E.R.": {"a": 32.95, "b": -0.61}, "phi": {"a": 1.13, "b": 2.43}}
 R2_MIN = 0.95
@@ -56,7 +56,7 @@ def replica(n_corners, d_h_over_d_g, mass_g, replica, seed, preset, vibrate_time
     n = max(1, int(round(float(mass_g) / 1000 / spec.mass)))
     d_g = spec.diameter
     d_h = float(d_h_over_d_g) * d_g
-    r = hourglass_escape(checked_config(preset, config_key), [spec] * n, 5 * d_g, d_h, seed=int(seed),
+    r = hourglass_escape(checked_config(preset, config_key, settled=True), [spec] * n, 5 * d_g, d_h, seed=int(seed),
                          vibrate_time=float(vibrate_time), pour_batch_drop=batch_drop(pour_batch_drop))
     T = float(r.t[-1])
     er = float(r.n_escaped[-1]) / T
@@ -178,7 +178,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     mass, vib = (5.0, 1.0) if a.quick else (20.0, 10.0)
-    ck = default_config(a.preset).key()  # replicas of other physics are never reused on resume
+    ck = run_key(default_config(a.preset), settled=True)  # replicas of other physics are never reused on resume
     tasks = [dict(n_corners=c, d_h_over_d_g=q, mass_g=mass, replica=k, seed=a.seed + k, preset=a.preset,
                   vibrate_time=vib, pour_batch_drop=a.pour_batch_drop, config_key=ck)
              for c in a.types for q in ratios for k in range(a.replicas)]

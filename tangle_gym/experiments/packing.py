@@ -36,7 +36,7 @@ from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_exponential, pyplot
-from .runner import POUR_BATCH_DROP, add_pour_option, add_report_only, checked_config, collect, sources
+from .runner import POUR_BATCH_DROP, add_pour_option, add_report_only, checked_config, collect, run_key, sources
 from .runner import pour_batch_drop as batch_drop
 
 PAPER = {"a": 0.31, "b": -0.43}
@@ -49,7 +49,7 @@ RESULT_FIELDS = ["n_segments", "mass_g", "d_c_over_d_g", "pile_height", "packing
 def replica(sweep, n_corners, material, n_grains, container_diameter, replica, seed, preset, vibrate_time,
             pour_batch_drop="none", config_key=None, amplitude=0.0005, frequency=30.0) -> dict:
     """One poured and vibrated pile; returns the measured row."""
-    cfg = checked_config(preset, config_key)
+    cfg = checked_config(preset, config_key, settled=True)
     spec = GrainSpec(int(n_corners), material=material)
     r = pour_and_vibrate(cfg, [spec] * int(n_grains), float(container_diameter), 0.1, seed=int(seed),
                          vibrate_time=float(vibrate_time), amplitude=amplitude, frequency=frequency,
@@ -68,7 +68,7 @@ def plan(args) -> list[dict]:
     n_seg = 200 if args.quick else 800
     vib = 0.5 if args.quick else 10.0
     d_c = 0.05
-    ck = default_config(args.preset).key()  # replicas of other physics are never reused on resume
+    ck = run_key(default_config(args.preset), settled=True)  # replicas of other physics are never reused on resume
     pour = getattr(args, "pour_batch_drop", POUR_BATCH_DROP)
     tasks = []
 

@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 __all__ = ["run_tasks", "read_rows", "append_rows", "checked_config", "finished_rows", "add_report_only", "collect",
-           "sources", "add_pour_option", "pour_batch_drop", "same_runs", "read_series", "POUR_BATCH_DROP"]
+           "sources", "add_pour_option", "pour_batch_drop", "same_runs", "read_series", "POUR_BATCH_DROP", "run_key"]
 
 
 def read_rows(path) -> list[dict]:
@@ -46,16 +46,22 @@ def append_rows(path, fields, rows) -> None:
         w.writerows(rows)
 
 
-def checked_config(preset: str, config_key=None):
+def run_key(cfg, settled: bool = False) -> str:
+    """The key a run's rows carry: ``cfg.key()`` for picks, ``cfg.settle_key()`` for the granular
+    experiments (``settled``), which no pick-only constant or pick physics can change."""
+    return cfg.settle_key() if settled else cfg.key()
+
+
+def checked_config(preset: str, config_key=None, settled: bool = False):
     """The preset's WorldConfig; raises when a replica was planned for other physics (``config_key``:
-    ``WorldConfig.key()``, a hash of every constant and the package version), e.g. Ray workers
+    its :func:`run_key`, a hash of the constants and the physics version), e.g. Ray workers
     running another version of tangle-gym than the process that planned the run."""
     from ..world import default_config
 
     cfg = default_config(preset)
-    if config_key is not None and str(config_key) != cfg.key():
-        raise RuntimeError(f"replica planned for config {config_key}, but this worker's {preset!r} is {cfg.key()}: "
-                           "the workers run another version of tangle-gym")
+    if config_key is not None and str(config_key) != run_key(cfg, settled):
+        raise RuntimeError(f"replica planned for config {config_key}, but this worker's {preset!r} is "
+                           f"{run_key(cfg, settled)}: the workers run another version of tangle-gym")
     return cfg
 
 

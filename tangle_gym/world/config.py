@@ -315,8 +315,9 @@ class ProtocolConfig:
     #: has already been released, so that every grain falls about the drop height (False: the
     #: whole column at once, its lowest grain ``drop_height`` above the pile, so the upper
     #: layers fall further: up to 0.86 m for 200 type-3 grains; ``benchmarks/drop_column.py``).
-    #: A probe (session 9), used by no preset yet
-    drop_in_layers: bool = False
+    #: On in every preset since pick physics 0.3.0 (the column inflated the picking ratio about
+    #: twofold where it is tallest: docs/reproduction.md, section 4)
+    drop_in_layers: bool = True
 
     def __post_init__(self):
         if not isinstance(self.drop_in_layers, (bool, np.bool_)):
@@ -343,9 +344,27 @@ class HealthConfig:
     #: 0.8 to 0.98 routinely at every preset (soft millimetre contacts); the report keeps the
     #: maximum (``max_penetration_ratio``) so that a user can apply a stricter bound.
     max_penetration_ratio: float = 0.99
-    world_half_width: float = 0.3    # m, the world box is |x|,|y| < this, -0.01 < z < 0.6
+    #: m, the world box is |x|,|y| < this, -0.01 < z < world_height: the floor's drawn half-size
+    #: (0.3 m until pick physics 0.3.0 flagged a grain that fell off the magnet, bounced off the
+    #: rim and slid to rest 0.302 m out as escaped, in 3 grid picks)
+    world_half_width: float = 0.5
     world_height: float = 0.6
 
+
+#: The physics versions hashed into the keys (until 0.2.0 every key hashed the package version,
+#: so a release that changed no physics retired every cache).  ``SETTLE_PHYSICS``: what settles
+#: a pile or runs a granular experiment (pour, shake, vibrate); ``PICK_PHYSICS``: the pick (drop,
+#: approach, magnet, lift, hold, count) and its result rows.  Bump one when its code changes what
+#: it simulates.  Pick physics 0.3.0: the layered drop in every preset, the approach's stop height
+#: read from the grains' current poses (it lagged one step), the world box widened to 0.5 m
+SETTLE_PHYSICS = "0.2.0"
+PICK_PHYSICS = "0.3.0"
+
+#: Fields that cannot change a settled pile or a granular run (they act in the pick, or only
+#: judge its health): :meth:`WorldConfig.settle_key` hashes them at these fixed values, so that
+#: changing them keeps every cached pile and granular row.  (Older pick-only fields, the magnet's
+#: and the drop's, stay in the settle key: pinning them now would retire the caches it keeps.)
+_NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_width"): 0.3}
 
 #: Fields added after their configs' results were recorded, with the value that reproduces the
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
@@ -374,19 +393,29 @@ class WorldConfig:
         return dataclasses.asdict(self)
 
     def key(self, *parts) -> str:
-        """Stable hash of the physics (and ``parts``), for caches."""
-        from .. import __version__
+        """Stable hash of every constant and the pick physics (and ``parts``): the key of picks
+        and of their result rows."""
+        return self._digest(PICK_PHYSICS, self.to_dict(), parts)
 
+    def settle_key(self, *parts) -> str:
+        """Stable hash of what a settled pile or a granular experiment depends on (and ``parts``):
+        every constant but the pick-only ones of ``_NOT_IN_SETTLE``, and the settle physics."""
         d = self.to_dict()
+        for (sub, name), pinned in _NOT_IN_SETTLE.items():
+            d[sub][name] = pinned
+        return self._digest(SETTLE_PHYSICS, d, parts)
+
+    @staticmethod
+    def _digest(version: str, d: dict, parts) -> str:
         for (sub, name), neutral in _KEY_NEUTRAL.items():
             if d[sub][name] == neutral:
                 del d[sub][name]
-        blob = json.dumps([__version__, d, [str(p) for p in parts]], sort_keys=True, default=str)
+        blob = json.dumps([version, d, [str(p) for p in parts]], sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
     def pile_key(self, n_targets: int, target_type: str, seed: int) -> str:
         """The cache key of the settled pile (seed, target type, count) of this physics."""
-        return self.key("pile", n_targets, target_type, seed)
+        return self.settle_key("pile", n_targets, target_type, seed)
 
 
 def _reference() -> WorldConfig:

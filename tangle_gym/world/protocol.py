@@ -734,9 +734,11 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
             return floor_stop
         return max(float(tops[under].max()) - mc.press_depth, floor_stop)
 
+    # the poses of the drop's last qpos (after mj_step, xpos lags one integration; until pick
+    # physics 0.3.0 the stop height was read from them, < 0.03 mm off)
+    mujoco.mj_kinematics(m, data)
     z_stop = stop_height(data)
     # start above everything under the disk (a strand sticking up above the grains included)
-    mujoco.mj_kinematics(m, data)
     links = data.xipos[scene.target_bodies].reshape(-1, 3) if scene.n_targets else np.zeros((0, 3))
     reach = mc.radius + cfg.targets.link_length / 2
     under = links[np.hypot(links[:, 0], links[:, 1]) < reach, 2]
