@@ -3,9 +3,11 @@
 Run: python benchmarks/drop_column.py [--types 0 1 2 3 4] [--n-grains 50 100 150 200]
                                       [--drop-height 0.1] [--preset default] [--seed 0]
 
-A pick releases its ``N_g`` grains in a column of non-overlapping layers (``protocol._place_grains``:
+A pick places its ``N_g`` grains in a column of non-overlapping layers (``protocol._place_grains``:
 one cell of the grain's circumscribed diameter each, up to 35 degrees of tilt) whose *lowest* grain
-is ``drop_height`` above the pile, so the upper layers fall further.  For each grain type and count
+is ``drop_height`` above the pile.  Released at once (pick physics 0.2.0, or
+``protocol.drop_in_layers=False``), the upper layers fall further; since 0.3.0 every preset releases
+it a layer at a time, each from ``drop_height`` above what landed before.  For each grain type and count
 this prints the column's height (lowest to highest grain centre, m), the layers it takes, and the
 speed at which the lowest and the highest grain reach the pile's top (free fall from
 ``drop_height`` and from ``drop_height`` + column; the 2 mm release gap ignored).  Deterministic:

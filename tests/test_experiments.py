@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from tangle_gym.experiments.fitting import compare_table, fit_exponential, fit_power
+from tangle_gym.world import default_config
 
 
 def test_fits_recover_known_constants_from_noisy_synthetic_data():
@@ -32,6 +33,8 @@ def test_packing_quick_mode_outputs(tmp_path):
     with open(out / "packing.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 5 and set(packing.TASK_FIELDS + packing.RESULT_FIELDS) <= set(rows[0])
+    # keyed by the settle key: a change of the pick's physics keeps the granular rows
+    assert {r["config_key"] for r in rows} == {default_config("fast").settle_key()}
     pf = {int(r["n_corners"]): float(r["packing_fraction"]) for r in rows}
     assert all(0.02 < v < 0.7 for v in pf.values()), pf
     assert pf[0] > pf[4]  # the paper's trend: complex grains pack loosely
@@ -82,6 +85,7 @@ def test_entanglement_quick_mode_outputs(tmp_path):
     with open(out / "entanglement.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 and set(entanglement.TASK_FIELDS + entanglement.RESULT_FIELDS) <= set(rows[0])
+    assert {r["config_key"] for r in rows} == {default_config("fast").settle_key()}
     for r in rows:
         assert 0 <= float(r["E_c"]) < 10 and 0 <= float(r["E_g"]) < 20 and int(r["n_samples"]) >= 4
         # a tolerance only adds pairs, and grains resting on each other (triangles one thickness apart)
@@ -129,6 +133,7 @@ def test_escape_r2_and_quick_mode_outputs(tmp_path):
     with open(out / "escape.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 4 and set(escape.TASK_FIELDS + escape.RESULT_FIELDS) <= set(rows[0])
+    assert {r["config_key"] for r in rows} == {default_config("fast").settle_key()}
     for r in rows:
         assert 0 <= int(r["n_escaped"]) <= int(r["n_grains"]) and 0 < float(r["packing_fraction"]) < 0.8
         assert float(r["flux"]) == pytest.approx(4 * float(r["escape_rate"]) / (np.pi * float(r["d_h_mm"]) ** 2),
@@ -303,7 +308,6 @@ def test_confidence_intervals_match_scipy():
 
 def test_runner_never_reuses_replicas_of_other_physics(tmp_path):
     from tangle_gym.experiments.runner import checked_config, run_tasks
-    from tangle_gym.world import default_config
 
     calls = []
 
@@ -326,6 +330,12 @@ def test_runner_never_reuses_replicas_of_other_physics(tmp_path):
     assert checked_config("fast", default_config("fast").key()).preset == "fast"
     with pytest.raises(RuntimeError, match="another version"):
         checked_config("fast", default_config("default").key())
+    # the granular experiments carry the settle key, which the pick's physics cannot move
+    fast = default_config("fast")
+    assert fast.settle_key() != fast.key()
+    assert checked_config("fast", fast.settle_key(), settled=True).preset == "fast"
+    with pytest.raises(RuntimeError, match="another version"):
+        checked_config("fast", fast.key(), settled=True)
 
 
 def test_picking_grid_report_of_a_single_grain_count(tmp_path, capsys):
