@@ -631,6 +631,21 @@ def test_a_layered_drop_lets_every_grain_fall_about_the_drop_height():
     assert tops[True] < 0.08 and abs(tops[True] - tops[False]) < 0.02, tops
 
 
+def test_a_layered_drop_with_the_fall_simulated_does_not_climb():
+    """With ``analytic_free_fall=False`` (the naive build) every layer starts ``drop_height`` above
+    what has *landed*, not above the layers still falling, so the column streams down as it would
+    analytically: 40 type-4 grains (5 layers) land no faster than a fall of about 0.1 m allows."""
+    sim = CFG.replace(protocol=dataclasses.replace(CFG.protocol, analytic_free_fall=False))
+    w = World(sim)
+    pile = w.pile(0, "spiky", 6)
+    params = PickParams(GrainSpec(4), grain_count=40, drop_height=0.1)
+    r = w.pick(pile, params, seed=0)
+    drop = next(ph for ph in r.health.phases if ph.phase == "drop")
+    assert drop.ok, drop
+    # a 0.1 m fall lands at 1.4 m/s; the column climbing 0.08 m a layer landed its top at 2.6 m/s
+    assert drop.max_speed < 2.0, drop.max_speed
+
+
 def test_impact_sub_steps_run_their_own_iterations_and_give_the_phase_its_own_back():
     """``SolverConfig.impact_iterations`` (a probe, not used by the presets: docs/performance.md)
     holds in the impact sub-steps of the drop only; the cached scene gets its iterations back."""

@@ -548,11 +548,22 @@ class _LayeredDrop:
     has landed before it.  ``dt`` is the time a released layer takes to fall one layer spacing, so
     the layers stream down at the rate the column would have.  Layers not yet released wait where
     they were placed, held still and without collisions.  Call as ``control(d, t)`` before every
-    step; :meth:`restore` gives the (cached, reused) model its contacts back."""
+    step; :meth:`restore` gives the (cached, reused) model its contacts back.
 
-    def __init__(self, scene: Scene, pos: np.ndarray, v0: float, surface: float):
+    With the free fall solved analytically (``analytic_free_fall``) layer 0 starts 2 mm above the
+    pile at the speed of its fall, so the grains released before a layer are at most a layer or
+    two above what has landed.  With the fall simulated (``landed_only``; the naive build) layer 0
+    starts ``drop_height`` above the pile at rest, so the layers still falling are up to
+    ``drop_height`` up; a layer is then placed above the released grains that have touched
+    something (a contact since their release), or each layer would start ``drop_height`` above
+    the one falling before it and the column would climb (found in session 10: 50 type-4 grains
+    fell up to 0.5 m and tunnelled through the strands)."""
+
+    def __init__(self, scene: Scene, pos: np.ndarray, v0: float, surface: float, landed_only: bool = False):
         m = scene.model
         self.scene, self.m, self.v0, self.surface = scene, m, float(v0), float(surface)
+        self.landed = np.zeros(scene.n_grains, bool) if landed_only else None
+        self.geom_grain = np.full(m.ngeom, -1)
         self.z = pos[:, 2].copy()
         z = np.round(self.z, 9)
         self.levels = np.unique(z)
@@ -562,6 +573,8 @@ class _LayeredDrop:
         self.dt = (np.sqrt(self.v0 ** 2 + 2 * g * self.spacing) - self.v0) / g
         self.t_last = self.dt * (len(self.layers) - 1)
         self.geoms, self.hq, self.hv = _grain_indices(scene)
+        for i, g in enumerate(self.geoms):
+            self.geom_grain[g] = i
         self.contype, self.conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
         self.next = 1
         self.q_wait = None
@@ -576,6 +589,11 @@ class _LayeredDrop:
             for i in np.concatenate(self.layers[1:]) if len(self.layers) > 1 else []:
                 self.m.geom_contype[self.geoms[i]] = self.m.geom_conaffinity[self.geoms[i]] = 0
             self._wait_indices(d)
+        if self.landed is not None and d.ncon:  # the last step's contacts (the waiting grains have none)
+            c = d.contact
+            for gg in (c.geom1[:d.ncon], c.geom2[:d.ncon]):
+                i = self.geom_grain[gg]
+                self.landed[i[i >= 0]] = True
         released = False
         while self.next < len(self.layers) and t >= self.next * self.dt - 1e-12:
             self._release(d, self.next)
@@ -591,7 +609,9 @@ class _LayeredDrop:
         m = self.m
         mujoco.mj_kinematics(m, d)  # the released grains' current poses (a function of qpos only)
         before = np.concatenate(self.layers[:k])
-        top = max(self.surface, float(_grain_tops(self.scene, d)[before].max()))
+        if self.landed is not None:
+            before = before[self.landed[before]]
+        top = max([self.surface] + ([float(_grain_tops(self.scene, d)[before].max())] if before.size else []))
         shift = top - self.surface - (self.levels[k] - self.levels[0])
         for i in self.layers[k]:
             d.qpos[self.hq[i, 2]] = self.z[i] + shift
@@ -697,7 +717,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     def grains_still(d):
         return float(np.abs(d.qvel[gd]).max()) < 0.03
 
-    layered = _LayeredDrop(scene, pos, v0, surface) if p.drop_in_layers else None
+    layered = _LayeredDrop(scene, pos, v0, surface, landed_only=not p.analytic_free_fall) if p.drop_in_layers else None
     column = pos[:, 2].max() - pos[:, 2].min() if layered is None else layered.spacing
     t_col = column / max(v0, 0.3) + np.sqrt(2 * column / g)
     t_min = p.drop_settle_time
