@@ -611,7 +611,8 @@ class _LayeredDrop:
         before = np.concatenate(self.layers[:k])
         if self.landed is not None:
             before = before[self.landed[before]]
-        top = max([self.surface] + ([float(_grain_tops(self.scene, d)[before].max())] if before.size else []))
+        tops = _grain_tops(self.scene, d)[before]
+        top = max(self.surface, float(tops.max())) if tops.size else self.surface
         shift = top - self.surface - (self.levels[k] - self.levels[0])
         for i in self.layers[k]:
             d.qpos[self.hq[i, 2]] = self.z[i] + shift
