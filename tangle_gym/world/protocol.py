@@ -563,7 +563,6 @@ class _LayeredDrop:
         m = scene.model
         self.scene, self.m, self.v0, self.surface = scene, m, float(v0), float(surface)
         self.landed = np.zeros(scene.n_grains, bool) if landed_only else None
-        self.geom_grain = np.full(m.ngeom, -1)
         self.z = pos[:, 2].copy()
         z = np.round(self.z, 9)
         self.levels = np.unique(z)
@@ -573,8 +572,10 @@ class _LayeredDrop:
         self.dt = (np.sqrt(self.v0 ** 2 + 2 * g * self.spacing) - self.v0) / g
         self.t_last = self.dt * (len(self.layers) - 1)
         self.geoms, self.hq, self.hv = _grain_indices(scene)
-        for i, g in enumerate(self.geoms):
-            self.geom_grain[g] = i
+        if landed_only:  # geom -> grain (-1: not a grain), for reading who touched what
+            self.geom_grain = np.full(m.ngeom, -1)
+            for i, g in enumerate(self.geoms):
+                self.geom_grain[g] = i
         self.contype, self.conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
         self.next = 1
         self.q_wait = None
