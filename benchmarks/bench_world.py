@@ -13,7 +13,10 @@ resumes where it stopped; the CSV is the raw data behind docs/performance.md):
       (every contact, MuJoCo's default 100 iterations and pyramidal cone, the free fall
       simulated) and pays for its pile every episode (no pile cache), as a naive build would.
       Speed-ups are medians measured in the same run.  With several sizes it also fits the
-      cost growth exponent k of episode wall time ~ (N_t + N_g)^k.
+      cost growth exponent k of episode wall time ~ (N_t + N_g)^k.  ``--constant-density``
+      widens the container with the counts (diameter 100 mm x sqrt((N_t + N_g) / 100), each size
+      a ``container.diameter`` variant of its preset), so that the pile keeps the depth and
+      contact density of 50/50: the cost growth of the engine, not of a denser experiment.
 
   python benchmarks/bench_world.py accuracy [--presets fast default reference] [--episodes 20]
                                             [--piles 4] [--nt 50] [--ng 50] [--grain-type 4]
@@ -132,6 +135,15 @@ def _episodes(args, kind, plan):
     return rows
 
 
+def sized(preset: str, size: str, constant_density: bool) -> str:
+    """The preset a size runs with: itself, or with the container widened to the 50/50 density."""
+    if not constant_density:
+        return preset
+    nt, ng = (int(x) for x in size.split(","))
+    d = round(default_config(preset.partition(":")[0]).container.diameter * np.sqrt((nt + ng) / 100), 4)
+    return f"{preset}{',' if ':' in preset else ':'}container.diameter={d}"
+
+
 def speed(args):
     plan = []
     for size in args.sizes:
@@ -139,7 +151,7 @@ def speed(args):
         for preset in args.presets:
             for nc in args.types:
                 for s in range(args.seeds):
-                    plan.append((preset, nt, ng, nc, args.target_type, s, s))
+                    plan.append((sized(preset, size, args.constant_density), nt, ng, nc, args.target_type, s, s))
     rows = _episodes(args, "speed", plan)
     print(f"\ncommand: python benchmarks/bench_world.py {' '.join(sys.argv[1:])}")
     print(f"{'N_t,N_g':>8} {'preset':>9} {'type':>4} {'pile s':>7} {'episode s':>9} {'wall/sim':>8} "
@@ -148,10 +160,11 @@ def speed(args):
         nt, ng = size.split(",")
         for nc in args.types:
             sel = [r for r in rows if r["n_targets"] == nt and r["n_grains"] == ng and r["grain_type"] == str(nc)]
-            med = {p: statistics.median(float(r["episode_wall_s"]) for r in sel if r["preset"] == p)
-                   for p in args.presets if any(r["preset"] == p for r in sel)}
+            name = {p: sized(p, size, args.constant_density) for p in args.presets}
+            med = {p: statistics.median(float(r["episode_wall_s"]) for r in sel if r["preset"] == name[p])
+                   for p in args.presets if any(r["preset"] == name[p] for r in sel)}
             for p in args.presets:
-                rs = [r for r in sel if r["preset"] == p]
+                rs = [r for r in sel if r["preset"] == name[p]]
                 if not rs:
                     continue
                 ep = med[p]
@@ -164,6 +177,9 @@ def speed(args):
                 print(f"{nt:>4},{ng:<3} {p:>9} {nc:>4} {pile:>7.1f} {ep:>9.2f} {per_sim:>8.1f} {ratio:>6.3f} "
                       f"{xn:>8} {xr:>7} {ok:>4}/{len(rs)}")
     print("episode s: naive = pile + pick (no pile cache); others = pick on a cached pile (pile s, once per pile).")
+    if args.constant_density:
+        print("container diameter per size (constant density): "
+              + ", ".join(f"{size}: {sized(args.presets[0], size, True).rpartition('=')[2]} m" for size in args.sizes))
     if len(args.sizes) >= 2:
         print("\ncost growth: episode wall time ~ (N_t + N_g)^k, least squares in log-log over the sizes")
         for p in args.presets:
@@ -171,7 +187,8 @@ def speed(args):
                 pts = []
                 for size in args.sizes:
                     nt, ng = size.split(",")
-                    w = [float(r["episode_wall_s"]) for r in rows if r["preset"] == p and r["grain_type"] == str(nc)
+                    w = [float(r["episode_wall_s"]) for r in rows if r["preset"] == sized(p, size, args.constant_density)
+                         and r["grain_type"] == str(nc)
                          and r["n_targets"] == nt and r["n_grains"] == ng]
                     if w:
                         pts.append((int(nt) + int(ng), statistics.median(w)))
@@ -214,6 +231,8 @@ def main(argv=None):
     sp.add_argument("--seeds", type=int, default=3)
     sp.add_argument("--target-type", default="non-spiky")
     sp.add_argument("--out", default="benchmarks/results/speed.csv")
+    sp.add_argument("--constant-density", action="store_true",
+                    help="widen the container with the counts (diameter ~ sqrt(N_t + N_g)): the 50/50 pile density")
     ac = sub.add_parser("accuracy")
     ac.add_argument("--presets", nargs="+", default=["fast", "default", "reference"])
     ac.add_argument("--episodes", type=int, default=20)
