@@ -162,3 +162,27 @@ def test_drop_column_grows_with_the_grain_count(capsys):
     assert c[3, 60]["layers"] > c[4, 60]["layers"]
     assert main(["--types", "0", "--n-grains", "10", "--preset", "fast"]) == 0
     assert "lowest grain lands at 1.40 m/s" in capsys.readouterr().out
+
+
+def test_constant_density_widens_the_container_with_the_counts():
+    from bench_world import preset_config, sized
+
+    assert sized("default", "100,100", False) == "default"
+    assert preset_config(sized("default", "50,50", True)).container.diameter == pytest.approx(0.1)
+    wide = preset_config(sized("default", "200,200", True))
+    assert wide.container.diameter == pytest.approx(0.2) and wide.container.height == pytest.approx(0.06)
+    both = preset_config(sized("fast:solver.iterations=9", "100,100", True))
+    assert (both.solver.iterations, both.container.diameter) == (9, pytest.approx(0.1414, abs=1e-4))
+
+
+def test_pile_reach_counts_far_contacts_within_the_target_contacts(capsys):
+    from pile_reach import PHASES, main
+
+    main(["--preset", "fast", "--nt", "4", "--ng", "3", "--seeds", "1", "--target-type", "non-spiky"])
+    rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[2:3] and ln.split()[2] in PHASES]
+    assert [r[2] for r in rows] == list(PHASES)
+    for r in rows:
+        contacts, tt, far = int(r[4]), int(r[5]), [int(x) for x in r[6::2]]
+        assert 0 <= far[2] <= far[1] <= far[0] <= tt <= contacts  # farther radii: fewer candidates
+        assert all(0.0 <= float(x) <= 1.0 for x in r[7::2])
+    assert sum(int(r[4]) for r in rows) > 0
