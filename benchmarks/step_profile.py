@@ -7,7 +7,8 @@ Runs one pick with an observer that saves the state in the middle of each phase,
 ``--steps`` steps from each saved state and prints ms per step, contacts, constraint rows and
 the timers (collision, J M^-1 J' projection, solver).  ``--options`` also times solver options
 one at a time (iterations, cone, islands, warm start, integrator) and MuJoCo's engine thread
-pool (``mju_threadpool``, 1 and 2 threads) from the approach state.
+pool (``mju_threadpool``, 1 and 2 threads) from the approach state.  ``--preset`` may carry
+``bench_world.py``'s changes (``default:container.diameter=0.2``).
 """
 from __future__ import annotations
 
@@ -17,10 +18,15 @@ import sys
 import time
 from collections import Counter
 
+from pathlib import Path
+
 import mujoco
 
-from tangle_gym.geometry import GrainSpec
-from tangle_gym.world import PickParams, World, default_config
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_world import preset_config  # noqa: E402
+
+from tangle_gym.geometry import GrainSpec  # noqa: E402
+from tangle_gym.world import PickParams, World  # noqa: E402
 
 T = mujoco.mjtTimer
 
@@ -52,7 +58,7 @@ def main(argv=None):
     ap.add_argument("--root", choices=("middle", "base"), default=None,
                     help="which strand link carries the free joint (default: the preset's)")
     a = ap.parse_args(argv)
-    cfg = default_config(a.preset)
+    cfg = preset_config(a.preset)
     if a.root:
         cfg = cfg.replace(targets=dataclasses.replace(cfg.targets, root=a.root))
     w = World(cfg)

@@ -186,3 +186,13 @@ def test_pile_reach_counts_far_contacts_within_the_target_contacts(capsys):
         assert 0 <= far[2] <= far[1] <= far[0] <= tt <= contacts  # farther radii: fewer candidates
         assert all(0.0 <= float(x) <= 1.0 for x in r[7::2])
     assert sum(int(r[4]) for r in rows) > 0
+
+
+def test_step_profile_takes_a_preset_variant(capsys):
+    from step_profile import main
+
+    main(["--preset", "fast:container.diameter=0.05", "--nt", "3", "--ng", "2", "--steps", "2"])
+    text = capsys.readouterr().out
+    assert "fast:container.diameter=0.05: 3 non-spiky targets" in text
+    phases = [ln.split()[0] for ln in text.splitlines() if ln.split()[:1] and ln.split()[0] in ("drop", "approach", "lift", "hold")]
+    assert phases == ["drop", "approach", "lift", "hold"]
