@@ -12,6 +12,7 @@ and the wall time of the pick, so a user can see where a preset stops being safe
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
 from tangle_gym.world import World
@@ -26,7 +27,7 @@ def main(argv=None):
     ap.add_argument("--cache-dir", default=None)
     a = ap.parse_args(argv)
     cases = HARD_CASES if a.cases == ["all"] else [c for c in HARD_CASES if c.name in a.cases]
-    print(f"command: python benchmarks/stress.py {' '.join(sys.argv[1:])}")
+    print(f"command: python benchmarks/stress.py {shlex.join(sys.argv[1:] if argv is None else argv)}")
     print(f"{'case':>17} {'preset':>9} {'warn':>5} {'nan':>4} {'blowup':>6} {'escaped':>7} {'below':>5} {'inwall':>6} "
           f"{'pen mm':>6} {'pen/h':>6} {'picked':>7} {'pick s':>7} {'healthy':>7}")
     for case in cases:
