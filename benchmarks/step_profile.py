@@ -8,7 +8,9 @@ Runs one pick with an observer that saves the state in the middle of each phase,
 the timers (collision, J M^-1 J' projection, solver).  ``--options`` also times solver options
 one at a time (iterations, cone, islands, warm start, integrator) and MuJoCo's engine thread
 pool (``mju_threadpool``, 1 and 2 threads) from the approach state.  ``--preset`` may carry
-``bench_world.py``'s changes (``default:container.diameter=0.2``).
+``bench_world.py``'s changes (``default:container.diameter=0.2``).  ``J nnz`` and ``AR nnz``
+are the mean non-zeros per constraint row of the Jacobian and of J M^-1 J' (what a PGS sweep
+walks), where MuJoCo stores them sparse (``n/a`` where dense).
 """
 from __future__ import annotations
 
@@ -81,12 +83,16 @@ def main(argv=None):
     print(f"command: python benchmarks/step_profile.py {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"{a.preset}: {a.nt} {a.target_type} targets, {a.ng} type-4 grains, strands rooted at their "
           f"{cfg.targets.root}; bodies {m.nbody}, geoms {m.ngeom}, dofs {m.nv}")
-    print(f"{'phase':>9} {'ms/step':>8} {'contacts':>8} {'rows':>6} {'collision':>9} {'projection':>10} {'solver':>7}")
+    print(f"{'phase':>9} {'ms/step':>8} {'contacts':>8} {'rows':>6} {'collision':>9} {'projection':>10} {'solver':>7} "
+          f"{'J nnz':>6} {'AR nnz':>6}")
     for phase in ("drop", "approach", "lift", "hold"):
         st = frames[phase][len(frames[phase]) // 2]
         ms, d, per = _time(m, st, a.steps)
+        sparse = mujoco.mj_isSparse(m)
+        nnz = [f"{float(x[:d.nefc].mean()):>6.1f}" if sparse and d.nefc else f"{'n/a':>6}"
+               for x in (d.efc_J_rownnz, d.efc_AR_rownnz)]
         print(f"{phase:>9} {ms:>8.2f} {d.ncon:>8} {d.nefc:>6} {per['mjTIMER_POS_COLLISION']:>9.2f} "
-              f"{per['mjTIMER_POS_PROJECT']:>10.2f} {per['mjTIMER_CONSTRAINT']:>7.2f}")
+              f"{per['mjTIMER_POS_PROJECT']:>10.2f} {per['mjTIMER_CONSTRAINT']:>7.2f} {nnz[0]} {nnz[1]}")
         pairs = Counter(tuple(sorted((kind(d.contact.geom1[i]), kind(d.contact.geom2[i])))) for i in range(d.ncon))
         print(f"{'':>9} contacts by pair: " + ", ".join(f"{p[0]}-{p[1]} {n}" for p, n in pairs.most_common()))
     if a.options:

@@ -196,3 +196,7 @@ def test_step_profile_takes_a_preset_variant(capsys):
     assert "fast:container.diameter=0.05: 3 non-spiky targets" in text
     phases = [ln.split()[0] for ln in text.splitlines() if ln.split()[:1] and ln.split()[0] in ("drop", "approach", "lift", "hold")]
     assert phases == ["drop", "approach", "lift", "hold"]
+    for ln in text.splitlines():
+        f = ln.split()
+        if f[:1] and f[0] in phases:  # J nnz and AR nnz per row: a sparse model's, at least one each
+            assert len(f) == 9 and 1.0 <= float(f[7]) and (1.0 <= float(f[8]) or f[8] == "n/a")
