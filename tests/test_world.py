@@ -420,8 +420,9 @@ def test_hard_cases_stay_sane(case):
         assert not p.nan and not p.warnings, (case.name, p)
         assert p.escaped == 0 and p.below_floor == 0 and p.grains_in_wall == 0, (case.name, p)
         assert not p.speed_blowup, (case.name, p)
-    # penetration near the tunnelling point is reported (benchmarks/stress.py), not asserted: the
-    # strongest magnet squeezes grains to within 1 % of it at fast and default (measured)
+    # penetration near the tunnelling point is reported (benchmarks/stress.py, and as unhealthy in the
+    # result), not asserted: the strongest magnet squeezes grains to it at fast (1.00 of the
+    # half-thicknesses at pick physics 0.3.0) and to 0.94 at default (measured, docs/performance.md)
 
 
 # ----------------------------------------------------------------------------- validation measures
