@@ -19,7 +19,6 @@ import dataclasses
 import sys
 import time
 from collections import Counter
-
 from pathlib import Path
 
 import mujoco
