@@ -145,13 +145,15 @@ def sized(preset: str, size: str, constant_density: bool) -> str:
 
 
 def speed(args):
+    # the preset each (preset, size) runs with, once: rows are matched to it below
+    name = {(p, size): sized(p, size, args.constant_density) for p in args.presets for size in args.sizes}
     plan = []
     for size in args.sizes:
         nt, ng = (int(x) for x in size.split(","))
         for preset in args.presets:
             for nc in args.types:
                 for s in range(args.seeds):
-                    plan.append((sized(preset, size, args.constant_density), nt, ng, nc, args.target_type, s, s))
+                    plan.append((name[preset, size], nt, ng, nc, args.target_type, s, s))
     rows = _episodes(args, "speed", plan)
     print(f"\ncommand: python benchmarks/bench_world.py {' '.join(sys.argv[1:])}")
     print(f"{'N_t,N_g':>8} {'preset':>9} {'type':>4} {'pile s':>7} {'episode s':>9} {'wall/sim':>8} "
@@ -160,11 +162,10 @@ def speed(args):
         nt, ng = size.split(",")
         for nc in args.types:
             sel = [r for r in rows if r["n_targets"] == nt and r["n_grains"] == ng and r["grain_type"] == str(nc)]
-            name = {p: sized(p, size, args.constant_density) for p in args.presets}
-            med = {p: statistics.median(float(r["episode_wall_s"]) for r in sel if r["preset"] == name[p])
-                   for p in args.presets if any(r["preset"] == name[p] for r in sel)}
+            med = {p: statistics.median(float(r["episode_wall_s"]) for r in sel if r["preset"] == name[p, size])
+                   for p in args.presets if any(r["preset"] == name[p, size] for r in sel)}
             for p in args.presets:
-                rs = [r for r in sel if r["preset"] == name[p]]
+                rs = [r for r in sel if r["preset"] == name[p, size]]
                 if not rs:
                     continue
                 ep = med[p]
@@ -179,7 +180,7 @@ def speed(args):
     print("episode s: naive = pile + pick (no pile cache); others = pick on a cached pile (pile s, once per pile).")
     if args.constant_density:
         print("container diameter per size (constant density): "
-              + ", ".join(f"{size}: {sized(args.presets[0], size, True).rpartition('=')[2]} m" for size in args.sizes))
+              + ", ".join(f"{size}: {name[args.presets[0], size].rpartition('=')[2]} m" for size in args.sizes))
     if len(args.sizes) >= 2:
         print("\ncost growth: episode wall time ~ (N_t + N_g)^k, least squares in log-log over the sizes")
         for p in args.presets:
@@ -187,9 +188,8 @@ def speed(args):
                 pts = []
                 for size in args.sizes:
                     nt, ng = size.split(",")
-                    w = [float(r["episode_wall_s"]) for r in rows if r["preset"] == sized(p, size, args.constant_density)
-                         and r["grain_type"] == str(nc)
-                         and r["n_targets"] == nt and r["n_grains"] == ng]
+                    w = [float(r["episode_wall_s"]) for r in rows if r["preset"] == name[p, size]
+                         and r["grain_type"] == str(nc) and r["n_targets"] == nt and r["n_grains"] == ng]
                     if w:
                         pts.append((int(nt) + int(ng), statistics.median(w)))
                 if len(pts) >= 2:

@@ -26,14 +26,18 @@ RADII = (0.01, 0.02, 0.03)
 
 def contact_sampler(stats: dict):
     """An observer adding (contacts, target-target, far pairs per radius) to ``stats[phase]``."""
+    fixed = {}  # per scene, once: which bodies are target links, and the links
+
     def observe(phase, scene, d):
         m, n = scene.model, d.ncon
+        if fixed.get("scene") is not scene:
+            links = scene.target_bodies.ravel()
+            is_target = np.zeros(m.nbody, bool)
+            is_target[links] = True
+            fixed.update(scene=scene, links=links, is_target=is_target)
+        links, is_target, tree = fixed["links"], fixed["is_target"], m.body_treeid
         b1 = m.geom_bodyid[d.contact.geom1[:n]]
         b2 = m.geom_bodyid[d.contact.geom2[:n]]
-        is_target = np.zeros(m.nbody, bool)
-        is_target[scene.target_bodies.ravel()] = True
-        tree = m.body_treeid
-        links = scene.target_bodies.ravel()
         gap = np.linalg.norm(d.xipos[links][:, None, :] - d.xipos[scene.grain_body][None], axis=2).min(axis=1)
         tree_gap = np.full(m.ntree, np.inf)
         np.minimum.at(tree_gap, tree[links], gap)

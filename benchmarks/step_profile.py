@@ -84,10 +84,10 @@ def main(argv=None):
           f"{cfg.targets.root}; bodies {m.nbody}, geoms {m.ngeom}, dofs {m.nv}")
     print(f"{'phase':>9} {'ms/step':>8} {'contacts':>8} {'rows':>6} {'collision':>9} {'projection':>10} {'solver':>7} "
           f"{'J nnz':>6} {'AR nnz':>6}")
+    sparse = mujoco.mj_isSparse(m)
     for phase in ("drop", "approach", "lift", "hold"):
         st = frames[phase][len(frames[phase]) // 2]
         ms, d, per = _time(m, st, a.steps)
-        sparse = mujoco.mj_isSparse(m)
         nnz = [f"{float(x[:d.nefc].mean()):>6.1f}" if sparse and d.nefc else f"{'n/a':>6}"
                for x in (d.efc_J_rownnz, d.efc_AR_rownnz)]
         print(f"{phase:>9} {ms:>8.2f} {d.ncon:>8} {d.nefc:>6} {per['mjTIMER_POS_COLLISION']:>9.2f} "
