@@ -276,6 +276,45 @@ def test_report_only_runs_nothing_and_merges_slices(tmp_path, capsys):
     assert not (tmp_path / "empty" / "picking_grid.csv").exists()
 
 
+def test_pairing_grid_rows_with_their_twins_of_other_physics(tmp_path, capsys):
+    """``paired`` matches each row with the same task under another config_key and nothing else."""
+    from tangle_gym.experiments import picking_grid as pg
+
+    def row(key, ratio, replica=0, tt="spiky", ng=50):
+        return dict(grain_type="4", target_type=tt, n_targets="50", n_grains=str(ng), replica=str(replica),
+                    seed=str(replica), preset="default", config_key=key, picking_ratio=str(ratio))
+
+    new = [row("new", 0.5, 0), row("new", 0.1, 1), row("new", 0.3, 0, tt="non-spiky", ng=100),
+           row("new", 0.2, 2)]  # replica 2 has no twin
+    old = [row("old", 0.2, 0), row("old", 0.1, 1), row("old", 0.4, 0, tt="non-spiky", ng=100),
+           row("new", 0.9, 0), row("old", 0.0, 5)]  # a row of the same physics is not a twin
+    res = pg.paired(new, old)
+    n, m, h, flips = res["all"]
+    assert n == 3 and m == pytest.approx((0.3 + 0.0 - 0.1) / 3) and np.isfinite(h) and flips == 1
+    assert res["spiky"][:2] == (2, pytest.approx(0.15)) and res["non-spiky"][:2] == (1, pytest.approx(-0.1))
+    assert set(res) == {"all", "spiky", "non-spiky", "N_t=50, N_g=50", "N_t=50, N_g=100"}
+    assert np.isnan(res["non-spiky"][2])  # one pair: no interval
+    # twins of two other physics are ambiguous unless one key is chosen
+    older = old + [row("older", 0.0, 0)]
+    with pytest.raises(ValueError, match="--pair-key"):
+        pg.paired(new, older)
+    assert pg.paired(new, older, pair_key="older")["all"][:2] == (1, pytest.approx(0.5))
+    assert pg.paired(new, [row("new", 0.0, 0)]) == {}
+    # from the command line, against a CSV of the grid's own columns
+    fields = pg.TASK_FIELDS + pg.RESULT_FIELDS
+    path = tmp_path / "old.csv"
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fields, extrasaction="ignore", restval="0")
+        w.writeheader()
+        w.writerows(old)
+    res = pg.report_pairs(new, [path])
+    assert res["all"][0] == 3 and "+0.067 +-" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="no such results file"):
+        pg.report_pairs(new, [tmp_path / "missing.csv"])
+    with pytest.raises(SystemExit):
+        pg.main(GRID + ["--out", str(tmp_path / "g"), "--pair-key", "old"])  # --pair-key needs --pair-with
+
+
 
 def test_picking_grid_on_a_local_ray_instance_matches_local(tmp_path):
     pytest.importorskip("ray", reason="the ray backend needs the 'distributed' extra")

@@ -13,7 +13,10 @@ Episodes spread over local worker processes (``--backend local``) or a Ray clust
 (``--backend ray``, the ``distributed`` extra; ``$RAY_ADDRESS`` selects the cluster); every
 finished episode is appended to ``picking_grid.csv`` at once, so a stopped run resumes.
 ``--report-only`` runs nothing and reports the planned episodes already there (``--merge`` adds
-the CSVs of other runs, e.g. slices of the grid run apart).
+the CSVs of other runs, e.g. slices of the grid run apart).  ``--pair-with CSV ...`` compares the
+rows with their twins of other physics in those CSVs (the same task but another ``config_key``:
+the same piles and seeds, e.g. the grid before a change of the pick physics) and prints the paired
+differences with their 95 % intervals, overall, per target type and per (N_t, N_g).
 ``--quick``: types 0, 2, 4, N_t in {10, 20}, N_g in {10, 20}, 2 replicas.  Prints the mean and
 std of Pick/N_t per cell and the paper's trends (higher N_c and more grains pick more, more
 targets lower the ratio, spiky above non-spiky except at N_t = 50) as measured rank
@@ -30,8 +33,8 @@ from scipy import stats
 
 from ..geometry import GrainSpec
 from ..world import PickParams, World, default_config
-from .fitting import pyplot
-from .runner import add_report_only, checked_config, collect, sources
+from .fitting import mean_ci, pyplot
+from .runner import _check_header, add_report_only, checked_config, collect, read_rows, sources
 
 #: config_key: a hash of the preset's physical constants (and the package version), so that a resumed
 #: run never reuses replicas made with other physics
@@ -113,6 +116,71 @@ def report(rows, out: Path):
     return t
 
 
+#: the task columns that make two rows twins (everything but the physics' ``config_key``)
+PAIR_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", "seed", "preset"]
+#: a pair whose ratios differ by more than this is counted as a flip (bimodal picks)
+PAIR_FLIP = 0.2
+
+
+def paired(rows, others, pair_key: str | None = None) -> dict:
+    """Paired differences of the picking ratio: each row of ``rows`` minus its twin in ``others``
+    (the same :data:`PAIR_FIELDS`, another ``config_key``: the same pile and pick seed under other
+    physics).  ``pair_key`` keeps only the twins of that ``config_key``; without it a row with twins
+    of two or more other keys is an error (ambiguous).
+
+    Returns {group: (n pairs, mean difference, 95 % half-width (t), pairs moved by more than
+    :data:`PAIR_FLIP`)} for "all", each target type and each (N_t, N_g) cell present (groups
+    without pairs are left out).
+    """
+    def task(r):
+        return tuple(str(r[k]) for k in PAIR_FIELDS)
+
+    twins: dict = {}
+    for o in others:
+        if pair_key is not None and o["config_key"] != pair_key:
+            continue
+        twins.setdefault(task(o), {})[o["config_key"]] = float(o["picking_ratio"])
+    pairs = []
+    for r in rows:
+        t = {k: v for k, v in twins.get(task(r), {}).items() if k != r["config_key"]}
+        if len(t) > 1:
+            raise ValueError(f"row {task(r)} has twins of {len(t)} other physics ({', '.join(sorted(t))}): "
+                             "choose one with --pair-key")
+        if t:
+            pairs.append((r, float(r["picking_ratio"]) - next(iter(t.values()))))
+    groups = {"all": pairs}
+    for tt in sorted({r["target_type"] for r, _ in pairs}):
+        groups[tt] = [p for p in pairs if p[0]["target_type"] == tt]
+    for nt, ng in sorted({(int(r["n_targets"]), int(r["n_grains"])) for r, _ in pairs}):
+        groups[f"N_t={nt}, N_g={ng}"] = [p for p in pairs if (int(p[0]["n_targets"]), int(p[0]["n_grains"])) == (nt, ng)]
+    out = {}
+    for name, ps in groups.items():
+        if ps:
+            d = np.array([x for _, x in ps])
+            out[name] = (len(d), float(d.mean()), mean_ci(d), int(np.sum(np.abs(d) > PAIR_FLIP)))
+    return out
+
+
+def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
+    """Print :func:`paired` against the rows of ``csvs``; return its result."""
+    others = []
+    for path in map(Path, csvs):
+        if not path.exists():
+            raise SystemExit(f"--pair-with: {path}: no such results file")
+        _check_header(path, TASK_FIELDS + RESULT_FIELDS)
+        others += read_rows(path)
+    res = paired(rows, others, pair_key)
+    if not res:
+        print(f"\npaired: no row has a twin of other physics in {', '.join(map(str, csvs))}")
+        return res
+    keys = sorted({o["config_key"] for o in others} - {r["config_key"] for r in rows})
+    print(f"\npaired with the same tasks of other physics ({', '.join(keys if pair_key is None else [pair_key])}"
+          f" in {', '.join(map(str, csvs))}): these rows minus their twins, mean +- 95 % interval")
+    for name, (n, m, h, flips) in res.items():
+        print(f"  {name}: {m:+.3f} +- {h:.3f} ({n} pairs; {flips} moved by more than {PAIR_FLIP})")
+    return res
+
+
 def _plot(rows, path):
     plt = pyplot()
     if plt is None:
@@ -175,6 +243,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--cache-dir", default=None, help="shared on-disk pile cache (default $TANGLE_GYM_CACHE)")
     ap.add_argument("--out", default="results/picking_grid")
     add_report_only(ap, merge=True)
+    ap.add_argument("--pair-with", nargs="+", default=[], metavar="CSV",
+                    help="results CSVs of other physics: print each row minus its twin there (same task, "
+                         "other config_key)")
+    ap.add_argument("--pair-key", default=None, help="with --pair-with: only twins of this config_key")
     return ap
 
 
@@ -186,6 +258,8 @@ def main(argv=None) -> int:
     if any(not 0 <= c <= 64 for c in a.types or []) or any(not 1 <= n <= 400 for n in a.n_targets or []) \
             or any(not 1 <= n <= 200 for n in a.n_grains or []):
         ap.error("grain types must be in 0..64, N_t in 1..400 and N_g in 1..200")
+    if a.pair_key is not None and not a.pair_with:
+        ap.error("--pair-key needs --pair-with")
     from functools import partial
 
     out = Path(a.out)
@@ -195,6 +269,8 @@ def main(argv=None) -> int:
     print(f"raw results: {sources(a, out / 'picking_grid.csv')} ({len(rows)} episodes, {sum(int(r['healthy']) for r in rows)} "
           f"healthy)")
     report(rows, out)
+    if a.pair_with:
+        report_pairs(rows, a.pair_with, a.pair_key)
     return 0
 
 
