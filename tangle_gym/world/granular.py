@@ -151,7 +151,7 @@ def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_fl
             sim += _run(scene, data, mon, "pour", t_fall + 1.5, rep, control=hold if held.any() else None,
                         until=still, min_time=t_fall + 0.2, fine_while=impacting)
             mujoco.mj_kinematics(m, data)
-            top = max(top, float(_grain_tops(scene, data)[~held].max()))
+            top = max(top, float(_grain_tops(scene, data, np.flatnonzero(~held)).max()))
     finally:
         m.geom_contype[:] = contype
         m.geom_conaffinity[:] = conaffinity

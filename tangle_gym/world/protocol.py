@@ -283,13 +283,15 @@ def _grain_indices(scene: Scene) -> tuple[list, np.ndarray, np.ndarray]:
     return geoms, scene.grain_qadr[:, None] + np.arange(7), scene.grain_dadr[:, None] + np.arange(6)
 
 
-def _grain_tops(scene: Scene, data) -> np.ndarray:
-    """(N_g,) height of each grain's highest surface point (m)."""
-    if not scene.n_grains:
-        return np.zeros(0)
-    tops = np.empty(scene.n_grains)
-    for i, (b, v, gs) in enumerate(zip(scene.grain_body, scene.grain_local_vertices, scene.grain_specs)):
-        tops[i] = (data.xpos[b, 2] + v @ data.xmat[b, 6:9]).max() + gs.thickness / 2
+def _grain_tops(scene: Scene, data, which=None) -> np.ndarray:
+    """(N,) height of the highest surface point (m) of the grains ``which`` (indices; None: every
+    grain, N = N_g)."""
+    which = range(scene.n_grains) if which is None else np.asarray(which, int)
+    tops = np.empty(len(which))
+    for j, i in enumerate(which):
+        b = scene.grain_body[i]
+        tops[j] = (data.xpos[b, 2] + scene.grain_local_vertices[i] @ data.xmat[b, 6:9]).max() \
+            + scene.grain_specs[i].thickness / 2
     return tops
 
 
@@ -612,7 +614,7 @@ class _LayeredDrop:
         before = np.concatenate(self.layers[:k])
         if self.landed is not None:
             before = before[self.landed[before]]
-        tops = _grain_tops(self.scene, d)[before]
+        tops = _grain_tops(self.scene, d, before)
         top = max(self.surface, float(tops.max())) if tops.size else self.surface
         shift = top - self.surface - (self.levels[k] - self.levels[0])
         for i in self.layers[k]:
