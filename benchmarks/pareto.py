@@ -42,18 +42,46 @@ def _current(rows, label, kind):
     return [r for r in rows if r["kind"] == kind and r["preset"] == label and r["config_key"] == key]
 
 
+#: the columns that name an accuracy episode (rows without them, e.g. hand-made ones, are one episode each)
+EPISODE = ("n_targets", "n_grains", "grain_type", "target_type", "pile_seed", "pick_seed")
+
+
+def _episode(r, i):
+    return tuple(r[k] for k in EPISODE) if all(k in r for k in EPISODE) else ("row", i)
+
+
 def summarise(acc_rows, speed_rows) -> list[dict]:
+    """One dict per label of the speed CSV with accuracy rows: the error against ``reference`` over
+    the episodes that ``reference`` and every such label have all run (an accuracy CSV can hold two
+    designs, e.g. 20 episodes on 4 piles and 32 on 8, and the labels must be compared on the same
+    episodes), and the median pick time."""
     labels = list(dict.fromkeys(r["preset"] for r in speed_rows))
-    ref = np.array([float(r["picking_ratio"]) for r in _current(acc_rows, "reference", "accuracy")])
-    if len(ref) < 2:
+    per = {lb: {_episode(r, i): float(r["picking_ratio"]) for i, r in enumerate(_current(acc_rows, lb, "accuracy"))}
+           for lb in dict.fromkeys(["reference"] + labels)}
+    if len(per["reference"]) < 2:
         raise SystemExit("no current reference rows in the accuracy CSV: run bench_world.py accuracy first")
+    timed = {lb: [float(r["pick_wall_s"]) for r in _current(speed_rows, lb, "speed")] for lb in labels}
+    for lb in labels:
+        if not timed[lb] or len(per[lb].keys() & per["reference"].keys()) < 2:
+            print(f"  skipped {lb}: {len(per[lb])} accuracy rows ({len(per[lb].keys() & per['reference'].keys())} "
+                  f"episodes shared with reference), {len(timed[lb])} speed rows", file=sys.stderr)
+            labels = [x for x in labels if x != lb]
+    if not labels:
+        raise SystemExit("no label of the speed CSV has both current speed rows and accuracy episodes shared "
+                         "with reference (their physics must be current: rows carry their config_key)")
+    common = set(per["reference"]).intersection(*(per[lb] for lb in labels))
+    if len(common) < 2:
+        raise SystemExit(f"the labels {labels} and reference share {len(common)} accuracy episodes: run the "
+                         "same episodes (bench_world.py accuracy --episodes N --piles P) for each")
+    left = {lb: len(per[lb]) - len(common) for lb in per if len(per[lb]) > len(common)}
+    if left:
+        print(f"  compared on the {len(common)} episodes every label ran; left out: "
+              + ", ".join(f"{lb} {n}" for lb, n in left.items()), file=sys.stderr)
+    ref = np.array([per["reference"][e] for e in sorted(common)])
     out = []
     for label in labels:
-        acc = np.array([float(r["picking_ratio"]) for r in _current(acc_rows, label, "accuracy")])
-        sp = [float(r["pick_wall_s"]) for r in _current(speed_rows, label, "speed")]
-        if not sp or len(acc) < 2:
-            print(f"  skipped {label}: {len(acc)} accuracy rows, {len(sp)} speed rows", file=sys.stderr)
-            continue
+        acc = np.array([per[label][e] for e in sorted(common)])
+        sp = timed[label]
         d, half = (0.0, 0.0) if label == "reference" else welch_diff(acc, ref)
         out.append(dict(label=label, n=len(acc), ratio=float(acc.mean()), diff=d, ci=half,
                         pick_s=statistics.median(sp), n_speed=len(sp)))

@@ -45,6 +45,33 @@ def test_pareto_join_uses_current_rows_and_marks_the_front():
     assert s["reference"]["diff"] == 0.0
 
 
+def test_pareto_compares_every_label_on_the_episodes_they_all_ran(capsys):
+    """An accuracy CSV holding two designs (reference and default ran 4 episodes, fast 2 of them)
+    is compared on the shared episodes only; too few shared episodes is an error."""
+    from bench_world import preset_config
+    from pareto import summarise
+
+    def row(label, ep, ratio, kind="accuracy"):
+        return dict(kind=kind, preset=label, config_key=preset_config(label).key(), n_targets="50", n_grains="50",
+                    grain_type="4", target_type="spiky", pile_seed=str(ep % 2), pick_seed=str(ep),
+                    picking_ratio=str(ratio), pick_wall_s="1")
+
+    acc = [row("reference", e, r) for e, r in enumerate((0.0, 0.2, 0.9, 0.9))]
+    acc += [row("default", e, r) for e, r in enumerate((0.1, 0.3, 0.0, 0.0))]
+    acc += [row("fast", e, r) for e, r in ((0, 0.4), (1, 0.6))]
+    speed = [row(lb, 0, 0, kind="speed") for lb in ("reference", "default", "fast")]
+    s = {x["label"]: x for x in summarise(acc, speed)}
+    assert {x["n"] for x in s.values()} == {2}
+    assert s["default"]["diff"] == pytest.approx(0.1) and s["fast"]["diff"] == pytest.approx(0.4)
+    assert "compared on the 2 episodes" in capsys.readouterr().err
+    acc_far = [r for r in acc if r["preset"] != "fast"] + [row("fast", e, 0.5) for e in (7, 8)]
+    s = {x["label"]: x for x in summarise(acc_far, speed)}
+    assert "fast" not in s and s["default"]["n"] == 4  # fast shares no episode: skipped, said so
+    assert "skipped fast" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="no label"):  # nothing to compare: a clear error, not a crash
+        summarise(acc, [dict(r, config_key="stale") for r in speed])
+
+
 def test_phase_times_runs_variants_on_the_same_piles_and_leaves_the_scene_as_it_was(capsys):
     import mujoco
     from phase_times import main, timed_pick
