@@ -77,7 +77,17 @@ def _settings() -> dict:
 
 FIELDS = ["setting", "config_key", "pile_seed", "pick_seed", "n_picked", "picking_ratio", "pick_wall_s", "pile_wall_s", "healthy",
           "max_penetration_ratio", "problems"]
-DET_FIELDS = ["setting", "sag_error_nonspiky_m", "sag_error_spiky_m", "energy_gain_lift_m", "energy_drift_J"]
+#: the deterministic rows carry their physics' key too: a row of other physics is re-measured, never reported
+DET_FIELDS = ["setting", "config_key", "sag_error_nonspiky_m", "sag_error_spiky_m", "energy_gain_lift_m", "energy_drift_J"]
+
+
+def _current_det(path, settings) -> dict:
+    """setting -> its deterministic row of the current physics (rows of other physics left out)."""
+    rows = read_rows(path)
+    if rows and "config_key" not in rows[0]:
+        raise SystemExit(f"{path} has no config_key column (written before session 12): its rows cannot be matched "
+                         "to their physics; move it away (it is re-measured in minutes)")
+    return {r["setting"]: r for r in rows if r["setting"] in settings and r["config_key"] == settings[r["setting"]].key()}
 
 
 def _pareto(points):
@@ -101,17 +111,18 @@ def run(args):
     # a row counts only for the physics it was measured with (a setting's config may change)
     done = {(r["setting"], r["pick_seed"]) for r in read_rows(out)
             if r["setting"] in settings and r["config_key"] == settings[r["setting"]].key()}
-    det_done = {r["setting"] for r in read_rows(det_out)}
+    det_done = set(_current_det(det_out, settings))
     for name in names:
         cfg = settings[name]
         world = World(cfg, cache_dir=args.cache_dir)
         if name not in det_done:
             sag = {tt: cantilever_sag(cfg, tt).max_error for tt in ("non-spiky", "spiky")}
             en = settling_energy_gain(cfg, world.pile(0, args.target_type, args.nt))
-            append_rows(det_out, DET_FIELDS, [dict(setting=name, sag_error_nonspiky_m=f"{sag['non-spiky']:.5f}",
-                                              sag_error_spiky_m=f"{sag['spiky']:.5f}",
-                                              energy_gain_lift_m=f"{en['gain_lift']:.3e}",
-                                              energy_drift_J=f"{en['drift']:.3e}")])
+            append_rows(det_out, DET_FIELDS, [dict(setting=name, config_key=cfg.key(),
+                                                   sag_error_nonspiky_m=f"{sag['non-spiky']:.5f}",
+                                                   sag_error_spiky_m=f"{sag['spiky']:.5f}",
+                                                   energy_gain_lift_m=f"{en['gain_lift']:.3e}",
+                                                   energy_drift_J=f"{en['drift']:.3e}")])
         for e in range(0 if args.deterministic_only else args.episodes):
             if (name, str(e)) in done:
                 continue
@@ -132,7 +143,7 @@ def report(args, names):
     out = Path(args.out)
     settings = _settings()
     rows = [r for r in read_rows(out) if r["setting"] in settings and r["config_key"] == settings[r["setting"]].key()]
-    det = {r["setting"]: r for r in read_rows(out.with_name(out.stem + "_deterministic.csv"))}
+    det = _current_det(out.with_name(out.stem + "_deterministic.csv"), settings)
     by = {n: [r for r in rows if r["setting"] == n] for n in names}
     ref = np.array([float(r["picking_ratio"]) for r in by.get("reference", [])])
     print(f"command: python benchmarks/speed_vs_error.py {' '.join(sys.argv[1:])}")

@@ -227,3 +227,39 @@ def test_step_profile_takes_a_preset_variant(capsys):
         f = ln.split()
         if f[:1] and f[0] in phases:  # J nnz and AR nnz per row: a sparse model's, at least one each
             assert len(f) == 9 and 1.0 <= float(f[7]) and (1.0 <= float(f[8]) or f[8] == "n/a")
+
+
+def test_speed_vs_error_resumes_and_never_reports_rows_of_other_physics(tmp_path, capsys):
+    """Picks and deterministic rows carry their physics' key: a resumed run skips what is current,
+    re-measures what is not, and reports only current rows; a CSV without keys is refused."""
+    import csv
+
+    from speed_vs_error import DET_FIELDS, _settings, main
+
+    out = tmp_path / "sve.csv"
+    det = tmp_path / "sve_deterministic.csv"
+    argv = ["--episodes", "2", "--piles", "1", "--nt", "3", "--ng", "2", "--settings", "preset fast",
+            "--out", str(out), "--plot", ""]
+    main(argv)
+    rows = list(csv.DictReader(out.open()))
+    assert sorted((r["setting"], r["pick_seed"]) for r in rows) == [("preset fast", "0"), ("preset fast", "1"),
+                                                                     ("reference", "0"), ("reference", "1")]
+    keys = {n: c.key() for n, c in _settings().items()}
+    assert all(r["config_key"] == keys[r["setting"]] for r in rows)
+    drows = list(csv.DictReader(det.open()))
+    assert [r["setting"] for r in drows] == ["reference", "preset fast"] and list(drows[0]) == DET_FIELDS
+    main(argv)  # resumed: nothing new
+    assert len(list(csv.DictReader(out.open()))) == 4 and len(list(csv.DictReader(det.open()))) == 2
+    # a deterministic row of other physics is re-measured, and only the current one is reported
+    text = det.read_text().replace(keys["preset fast"], "stale")
+    det.write_text(text.replace(drows[1]["sag_error_spiky_m"], "0.99999"))
+    capsys.readouterr()
+    main(argv)
+    drows = list(csv.DictReader(det.open()))
+    assert [r["config_key"] for r in drows] == [keys["reference"], "stale", keys["preset fast"]]
+    report = capsys.readouterr().out
+    assert "999.99" not in report and "preset fast" in report
+    det.write_text("setting,sag_error_nonspiky_m,sag_error_spiky_m,energy_gain_lift_m,energy_drift_J\n"
+                   "reference,0.1,0.1,0,0\n")  # written before the key column
+    with pytest.raises(SystemExit, match="config_key"):
+        main(argv)
