@@ -75,19 +75,42 @@ def _settings() -> dict:
     }
 
 
-FIELDS = ["setting", "config_key", "pile_seed", "pick_seed", "n_picked", "picking_ratio", "pick_wall_s", "pile_wall_s", "healthy",
-          "max_penetration_ratio", "problems"]
-#: the deterministic rows carry their physics' key too: a row of other physics is re-measured, never reported
-DET_FIELDS = ["setting", "config_key", "sag_error_nonspiky_m", "sag_error_spiky_m", "energy_gain_lift_m", "energy_drift_J"]
+#: every row names its scene and its physics (``config_key``): a resumed run or a report uses only the
+#: rows of the scene, episodes and physics asked for, never those of another ``--nt`` or ``--piles``
+SCENE = ["n_targets", "n_grains", "grain_type", "target_type"]
+FIELDS = ["setting", "config_key"] + SCENE + ["pile_seed", "pick_seed", "n_picked", "picking_ratio", "pick_wall_s",
+                                              "pile_wall_s", "healthy", "max_penetration_ratio", "problems"]
+#: the deterministic measures depend on the physics and (the energy gain's pile) on N_t and the target type
+DET_FIELDS = ["setting", "config_key", "n_targets", "target_type", "sag_error_nonspiky_m", "sag_error_spiky_m",
+              "energy_gain_lift_m", "energy_drift_J"]
 
 
-def _current_det(path, settings) -> dict:
-    """setting -> its deterministic row of the current physics (rows of other physics left out)."""
+def _scene(args) -> dict:
+    return dict(n_targets=str(args.nt), n_grains=str(args.ng), grain_type=str(args.grain_type),
+                target_type=args.target_type)
+
+
+def _rows_of(path, fields) -> list[dict]:
     rows = read_rows(path)
-    if rows and "config_key" not in rows[0]:
-        raise SystemExit(f"{path} has no config_key column (written before session 12): its rows cannot be matched "
-                         "to their physics; move it away (it is re-measured in minutes)")
-    return {r["setting"]: r for r in rows if r["setting"] in settings and r["config_key"] == settings[r["setting"]].key()}
+    if rows and not set(fields) <= set(rows[0]):
+        raise SystemExit(f"{path} lacks the columns {sorted(set(fields) - set(rows[0]))} (written before session 12): "
+                         "its rows cannot be matched to their scene and physics; move it away or give another --out")
+    return rows
+
+
+def _current_picks(path, settings, args) -> list[dict]:
+    """The pick rows of the current physics, this scene and the planned episodes (pile e % piles, seed e)."""
+    scene, plan = _scene(args), {(str(e % args.piles), str(e)) for e in range(args.episodes)}
+    return [r for r in _rows_of(path, FIELDS) if r["setting"] in settings
+            and r["config_key"] == settings[r["setting"]].key() and all(r[k] == v for k, v in scene.items())
+            and (r["pile_seed"], r["pick_seed"]) in plan]
+
+
+def _current_det(path, settings, args) -> dict:
+    """setting -> its deterministic row of the current physics and this N_t and target type."""
+    return {r["setting"]: r for r in _rows_of(path, DET_FIELDS) if r["setting"] in settings
+            and r["config_key"] == settings[r["setting"]].key() and r["n_targets"] == str(args.nt)
+            and r["target_type"] == args.target_type}
 
 
 def _pareto(points):
@@ -109,16 +132,16 @@ def run(args):
         names = ["reference"] + names
     out, det_out = Path(args.out), Path(args.out).with_name(Path(args.out).stem + "_deterministic.csv")
     # a row counts only for the physics it was measured with (a setting's config may change)
-    done = {(r["setting"], r["pick_seed"]) for r in read_rows(out)
-            if r["setting"] in settings and r["config_key"] == settings[r["setting"]].key()}
-    det_done = set(_current_det(det_out, settings))
+    done = {(r["setting"], r["pick_seed"]) for r in _current_picks(out, settings, args)}
+    det_done = set(_current_det(det_out, settings, args))
     for name in names:
         cfg = settings[name]
         world = World(cfg, cache_dir=args.cache_dir)
         if name not in det_done:
             sag = {tt: cantilever_sag(cfg, tt).max_error for tt in ("non-spiky", "spiky")}
             en = settling_energy_gain(cfg, world.pile(0, args.target_type, args.nt))
-            append_rows(det_out, DET_FIELDS, [dict(setting=name, config_key=cfg.key(),
+            append_rows(det_out, DET_FIELDS, [dict(setting=name, config_key=cfg.key(), n_targets=args.nt,
+                                                   target_type=args.target_type,
                                                    sag_error_nonspiky_m=f"{sag['non-spiky']:.5f}",
                                                    sag_error_spiky_m=f"{sag['spiky']:.5f}",
                                                    energy_gain_lift_m=f"{en['gain_lift']:.3e}",
@@ -128,8 +151,8 @@ def run(args):
                 continue
             pile = world.pile(e % args.piles, args.target_type, args.nt)
             res = world.pick(pile, PickParams(GrainSpec(args.grain_type), grain_count=args.ng), seed=e)
-            row = dict(setting=name, config_key=cfg.key(), pile_seed=e % args.piles, pick_seed=e, n_picked=res.n_picked,
-                       picking_ratio=res.picking_ratio, pick_wall_s=round(res.wall_time, 3),
+            row = dict(setting=name, config_key=cfg.key(), **_scene(args), pile_seed=e % args.piles, pick_seed=e,
+                       n_picked=res.n_picked, picking_ratio=res.picking_ratio, pick_wall_s=round(res.wall_time, 3),
                        pile_wall_s=round(pile.wall_time, 3), healthy=int(res.health.ok and pile.health.ok),
                        max_penetration_ratio=round(max(p.max_penetration_ratio for p in res.health.phases), 3),
                        problems="; ".join(pile.health.problems + res.health.problems))
@@ -142,8 +165,8 @@ def run(args):
 def report(args, names):
     out = Path(args.out)
     settings = _settings()
-    rows = [r for r in read_rows(out) if r["setting"] in settings and r["config_key"] == settings[r["setting"]].key()]
-    det = _current_det(out.with_name(out.stem + "_deterministic.csv"), settings)
+    rows = _current_picks(out, settings, args)
+    det = _current_det(out.with_name(out.stem + "_deterministic.csv"), settings, args)
     by = {n: [r for r in rows if r["setting"] == n] for n in names}
     ref = np.array([float(r["picking_ratio"]) for r in by.get("reference", [])])
     print(f"command: python benchmarks/speed_vs_error.py {' '.join(sys.argv[1:])}")

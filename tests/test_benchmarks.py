@@ -259,7 +259,17 @@ def test_speed_vs_error_resumes_and_never_reports_rows_of_other_physics(tmp_path
     assert [r["config_key"] for r in drows] == [keys["reference"], "stale", keys["preset fast"]]
     report = capsys.readouterr().out
     assert "999.99" not in report and "preset fast" in report
+    # another scene or pile design into the same CSVs: its own episodes, none of the first run's
+    capsys.readouterr()
+    main(argv[:3] + ["2"] + argv[4:])  # --piles 2: episode 1 is on pile 1 now
+    rows = list(csv.DictReader(out.open()))
+    assert sorted((r["setting"], r["pile_seed"], r["pick_seed"]) for r in rows)[-3:] == [
+        ("reference", "0", "0"), ("reference", "0", "1"), ("reference", "1", "1")]
+    assert len(rows) == 6 and "  2 " in capsys.readouterr().out  # the report: 2 episodes a setting
     det.write_text("setting,sag_error_nonspiky_m,sag_error_spiky_m,energy_gain_lift_m,energy_drift_J\n"
                    "reference,0.1,0.1,0,0\n")  # written before the key column
     with pytest.raises(SystemExit, match="config_key"):
         main(argv)
+    out.write_text("setting,config_key,pile_seed,pick_seed\nreference,x,0,0\n")  # no scene columns
+    with pytest.raises(SystemExit, match="n_targets"):
+        main(argv + ["--report-only"])
