@@ -73,7 +73,8 @@ def summarise(acc_rows, speed_rows) -> list[dict]:
     if len(common) < 2:
         raise SystemExit(f"the labels {labels} and reference share {len(common)} accuracy episodes: run the "
                          "same episodes (bench_world.py accuracy --episodes N --piles P) for each")
-    left = {lb: len(per[lb]) - len(common) for lb in per if len(per[lb]) > len(common)}
+    left = {lb: len(per[lb]) - len(common) for lb in dict.fromkeys(["reference"] + labels)
+            if len(per[lb]) > len(common)}
     if left:
         print(f"  compared on the {len(common)} episodes every label ran; left out: "
               + ", ".join(f"{lb} {n}" for lb, n in left.items()), file=sys.stderr)

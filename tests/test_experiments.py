@@ -311,6 +311,11 @@ def test_pairing_grid_rows_with_their_twins_of_other_physics(tmp_path, capsys):
     assert res["all"][0] == 3 and "+0.067 +-" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="no such results file"):
         pg.report_pairs(new, [tmp_path / "missing.csv"])
+    with path.open("a", newline="") as f:  # a third physics in the CSV: ambiguous from the command line too
+        csv.DictWriter(f, fields, extrasaction="ignore", restval="0").writerow(row("older", 0.0, 0))
+    with pytest.raises(SystemExit, match="--pair-key"):
+        pg.report_pairs(new, [path])
+    assert pg.report_pairs(new, [path], pair_key="older")["all"][0] == 1
     with pytest.raises(SystemExit):
         pg.main(GRID + ["--out", str(tmp_path / "g"), "--pair-key", "old"])  # --pair-key needs --pair-with
 

@@ -169,7 +169,10 @@ def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
             raise SystemExit(f"--pair-with: {path}: no such results file")
         _check_header(path, TASK_FIELDS + RESULT_FIELDS)
         others += read_rows(path)
-    res = paired(rows, others, pair_key)
+    try:
+        res = paired(rows, others, pair_key)
+    except ValueError as e:  # twins of several physics: say so on the command line, no traceback
+        raise SystemExit(f"--pair-with: {e}") from None
     if not res:
         print(f"\npaired: no row has a twin of other physics in {', '.join(map(str, csvs))}")
         return res
