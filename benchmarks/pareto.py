@@ -61,11 +61,15 @@ def summarise(acc_rows, speed_rows) -> list[dict]:
     if len(per["reference"]) < 2:
         raise SystemExit("no current reference rows in the accuracy CSV: run bench_world.py accuracy first")
     timed = {lb: [float(r["pick_wall_s"]) for r in _current(speed_rows, lb, "speed")] for lb in labels}
+    kept = []
     for lb in labels:
-        if not timed[lb] or len(per[lb].keys() & per["reference"].keys()) < 2:
-            print(f"  skipped {lb}: {len(per[lb])} accuracy rows ({len(per[lb].keys() & per['reference'].keys())} "
-                  f"episodes shared with reference), {len(timed[lb])} speed rows", file=sys.stderr)
-            labels = [x for x in labels if x != lb]
+        shared = len(per[lb].keys() & per["reference"].keys())
+        if timed[lb] and shared >= 2:
+            kept.append(lb)
+        else:
+            print(f"  skipped {lb}: {len(per[lb])} accuracy rows ({shared} episodes shared with reference), "
+                  f"{len(timed[lb])} speed rows", file=sys.stderr)
+    labels = kept
     if not labels:
         raise SystemExit("no label of the speed CSV has both current speed rows and accuracy episodes shared "
                          "with reference (their physics must be current: rows carry their config_key)")

@@ -98,19 +98,24 @@ def _rows_of(path, fields) -> list[dict]:
     return rows
 
 
+def _is_current(r, keys) -> bool:
+    """The row's setting is known and its physics is that setting's now (``keys``: setting -> config key)."""
+    return keys.get(r["setting"]) == r["config_key"]
+
+
 def _current_picks(path, settings, args) -> list[dict]:
     """The pick rows of the current physics, this scene and the planned episodes (pile e % piles, seed e)."""
+    keys = {n: c.key() for n, c in settings.items()}
     scene, plan = _scene(args), {(str(e % args.piles), str(e)) for e in range(args.episodes)}
-    return [r for r in _rows_of(path, FIELDS) if r["setting"] in settings
-            and r["config_key"] == settings[r["setting"]].key() and all(r[k] == v for k, v in scene.items())
+    return [r for r in _rows_of(path, FIELDS) if _is_current(r, keys) and all(r[k] == v for k, v in scene.items())
             and (r["pile_seed"], r["pick_seed"]) in plan]
 
 
 def _current_det(path, settings, args) -> dict:
     """setting -> its deterministic row of the current physics and this N_t and target type."""
-    return {r["setting"]: r for r in _rows_of(path, DET_FIELDS) if r["setting"] in settings
-            and r["config_key"] == settings[r["setting"]].key() and r["n_targets"] == str(args.nt)
-            and r["target_type"] == args.target_type}
+    keys = {n: c.key() for n, c in settings.items()}
+    return {r["setting"]: r for r in _rows_of(path, DET_FIELDS) if _is_current(r, keys)
+            and r["n_targets"] == str(args.nt) and r["target_type"] == args.target_type}
 
 
 def _pareto(points):
