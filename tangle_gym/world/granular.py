@@ -107,19 +107,14 @@ def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_fl
     poured, falls and comes to rest (a ``pour`` phase each) before the next.  Grains not yet
     released wait without colliding, held still at the world's centre line below its ceiling.
     No grain falls more than about ``batch_drop``."""
-    from .protocol import _grain_extent, _grain_indices, _grain_tops
+    from .protocol import _grain_extent, _grain_tops, _WaitingGrains
 
-    m = scene.model
     ext = _grain_extent(scene)
     cfg = _allow_free_fall(scene, batch_drop + 2 * ext.max())
-    geoms, hq, hv = _grain_indices(scene)
-    contype, conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
     park = [0.0, 0.0, 0.9 * cfg.health.world_height, 1.0, 0.0, 0.0, 0.0]
     left = list(np.argsort(pos[:, 2], kind="stable"))
-    held = np.ones(scene.n_grains, bool)
-    for i in range(scene.n_grains):
-        m.geom_contype[geoms[i]] = m.geom_conaffinity[geoms[i]] = 0
-        data.qpos[hq[i]] = park
+    waiting = _WaitingGrains(scene, range(scene.n_grains))
+    data.qpos[waiting.hq] = park
     mon = HealthMonitor(scene)
     rep = HealthReport()
     sim = 0.0
@@ -130,31 +125,21 @@ def _pour_in_batches(scene: Scene, data, pos: np.ndarray, quat: np.ndarray, z_fl
             batch = [i for i in left if pos[i, 2] - z0 <= max(batch_drop - 2 * ext.max(), 0.0)] or left[:1]
             left = left[len(batch):]
             shift = top + 0.002 - float(min(pos[i, 2] - ext[i] for i in batch))
+            waiting.release(batch)
             for i in batch:
-                held[i] = False
-                m.geom_contype[geoms[i]] = contype[geoms[i]]
-                m.geom_conaffinity[geoms[i]] = conaffinity[geoms[i]]
-                data.qpos[hq[i]] = [*(pos[i] + [0, 0, shift]), *quat[i]]
-                data.qvel[hv[i]] = 0.0
-            mujoco.mj_forward(m, data)
-            hqi, hvi = hq[held].ravel(), hv[held].ravel()
-            qh = data.qpos[hqi].copy()
-
-            def hold(d, t, hqi=hqi, hvi=hvi, qh=qh):
-                d.qpos[hqi] = qh
-                d.qvel[hvi] = 0.0
-
-            still, impacting = _speed_tests(scene.grain_dadr[~held], cfg)
-
+                data.qpos[waiting.hq[i]] = [*(pos[i] + [0, 0, shift]), *quat[i]]
+                data.qvel[waiting.hv[i]] = 0.0
+            mujoco.mj_forward(scene.model, data)
+            waiting.snapshot(data)
+            still, impacting = _speed_tests(scene.grain_dadr[~waiting.waiting], cfg)
             drop = float(max(pos[i, 2] for i in batch) + shift - top)
             t_fall = np.sqrt(2 * max(drop, 0.01) / cfg.solver.gravity)
-            sim += _run(scene, data, mon, "pour", t_fall + 1.5, rep, control=hold if held.any() else None,
+            sim += _run(scene, data, mon, "pour", t_fall + 1.5, rep, control=waiting.hold if left else None,
                         until=still, min_time=t_fall + 0.2, fine_while=impacting)
-            mujoco.mj_kinematics(m, data)
-            top = max(top, float(_grain_tops(scene, data, np.flatnonzero(~held)).max()))
+            mujoco.mj_kinematics(scene.model, data)
+            top = max(top, float(_grain_tops(scene, data, np.flatnonzero(~waiting.waiting)).max()))
     finally:
-        m.geom_contype[:] = contype
-        m.geom_conaffinity[:] = conaffinity
+        waiting.restore()
     return data, mon, rep, sim
 
 

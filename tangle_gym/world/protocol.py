@@ -541,6 +541,48 @@ class _LeftBehind:
         m.body_conaffinity[:] = self.body_conaffinity
 
 
+class _WaitingGrains:
+    """Grains kept out of play until released: their geoms collide with nothing (contype and
+    conaffinity 0) and :meth:`hold` keeps them still where they were when :meth:`snapshot` last
+    ran.  The layered drop and the batched pour hold their unreleased grains with it; after a
+    release (:meth:`release`, then placing the released grains) call :meth:`snapshot` again, and
+    :meth:`restore` at the end gives the (cached, reused) model its contacts back."""
+
+    def __init__(self, scene: Scene, waiting):
+        m = self.m = scene.model
+        self.geoms, self.hq, self.hv = _grain_indices(scene)
+        self.contype, self.conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+        self.waiting = np.zeros(scene.n_grains, bool)
+        for i in waiting:
+            self.waiting[i] = True
+            m.geom_contype[self.geoms[i]] = m.geom_conaffinity[self.geoms[i]] = 0
+        self.wq = self.wv = np.zeros(0, int)
+        self.q = np.zeros(0)
+
+    def release(self, grains):
+        """Give the grains (indices) their contacts back; they are no longer held."""
+        for i in grains:
+            self.waiting[i] = False
+            self.m.geom_contype[self.geoms[i]] = self.contype[self.geoms[i]]
+            self.m.geom_conaffinity[self.geoms[i]] = self.conaffinity[self.geoms[i]]
+
+    def snapshot(self, d):
+        """Hold the waiting grains where they are now."""
+        w = np.flatnonzero(self.waiting)
+        self.wq, self.wv = self.hq[w].ravel(), self.hv[w].ravel()
+        self.q = d.qpos[self.wq].copy()
+
+    def hold(self, d, t: float = 0.0):
+        """Put the waiting grains back, at rest (call before every step; ``control(d, t)``)."""
+        if self.wq.size:
+            d.qpos[self.wq] = self.q
+            d.qvel[self.wv] = 0.0
+
+    def restore(self):
+        self.m.geom_contype[:] = self.contype
+        self.m.geom_conaffinity[:] = self.conaffinity
+
+
 class _LayeredDrop:
     """The drop's grain column released a layer at a time (``ProtocolConfig.drop_in_layers``).
 
@@ -549,8 +591,8 @@ class _LayeredDrop:
     surface, with layer 0's downward speed: every layer falls about the drop height, onto what
     has landed before it.  ``dt`` is the time a released layer takes to fall one layer spacing, so
     the layers stream down at the rate the column would have.  Layers not yet released wait where
-    they were placed, held still and without collisions.  Call as ``control(d, t)`` before every
-    step; :meth:`restore` gives the (cached, reused) model its contacts back.
+    they were placed (:class:`_WaitingGrains`).  Call as ``control(d, t)`` before every step;
+    :meth:`restore` gives the (cached, reused) model its contacts back.
 
     With the free fall solved analytically (``analytic_free_fall``) layer 0 starts 2 mm above the
     pile at the speed of its fall, so the grains released before a layer are at most a layer or
@@ -573,25 +615,17 @@ class _LayeredDrop:
         self.spacing = float(np.diff(self.levels).min()) if len(self.levels) > 1 else 0.0
         self.dt = (np.sqrt(self.v0 ** 2 + 2 * g * self.spacing) - self.v0) / g
         self.t_last = self.dt * (len(self.layers) - 1)
-        self.geoms, self.hq, self.hv = _grain_indices(scene)
         if landed_only:  # geom -> grain (-1: not a grain), for reading who touched what
             self.geom_grain = np.full(m.ngeom, -1)
-            for i, g in enumerate(self.geoms):
-                self.geom_grain[g] = i
-        self.contype, self.conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+            for i, gg in enumerate(_grain_indices(scene)[0]):
+                self.geom_grain[gg] = i
         self.next = 1
-        self.q_wait = None
-
-    def _wait_indices(self, d):
-        wait = np.concatenate(self.layers[self.next:]) if self.next < len(self.layers) else np.zeros(0, int)
-        self.wq, self.wv = self.hq[wait].ravel(), self.hv[wait].ravel()
-        self.q_wait = d.qpos[self.wq].copy()
+        self.waiting = None
 
     def __call__(self, d, t: float):
-        if self.q_wait is None:  # the first step: the layers above the first stop colliding and wait
-            for i in np.concatenate(self.layers[1:]) if len(self.layers) > 1 else []:
-                self.m.geom_contype[self.geoms[i]] = self.m.geom_conaffinity[self.geoms[i]] = 0
-            self._wait_indices(d)
+        if self.waiting is None:  # the first step: the layers above the first stop colliding and wait
+            self.waiting = _WaitingGrains(self.scene, np.concatenate(self.layers[1:]) if len(self.layers) > 1 else [])
+            self.waiting.snapshot(d)
         if self.landed is not None and d.ncon:  # the last step's contacts (the waiting grains have none)
             c = d.contact
             for gg in (c.geom1[:d.ncon], c.geom2[:d.ncon]):
@@ -603,30 +637,27 @@ class _LayeredDrop:
             self.next += 1
             released = True
         if released:
-            self._wait_indices(d)
-        if self.wq.size:
-            d.qpos[self.wq] = self.q_wait
-            d.qvel[self.wv] = 0.0
+            self.waiting.snapshot(d)
+        self.waiting.hold(d)
 
     def _release(self, d, k: int):
-        m = self.m
-        mujoco.mj_kinematics(m, d)  # the released grains' current poses (a function of qpos only)
+        mujoco.mj_kinematics(self.m, d)  # the released grains' current poses (a function of qpos only)
         before = np.concatenate(self.layers[:k])
         if self.landed is not None:
             before = before[self.landed[before]]
         tops = _grain_tops(self.scene, d, before)
         top = max(self.surface, float(tops.max())) if tops.size else self.surface
         shift = top - self.surface - (self.levels[k] - self.levels[0])
+        w = self.waiting
         for i in self.layers[k]:
-            d.qpos[self.hq[i, 2]] = self.z[i] + shift
-            d.qvel[self.hv[i]] = 0.0
-            d.qvel[self.hv[i, 2]] = -self.v0
-            m.geom_contype[self.geoms[i]] = self.contype[self.geoms[i]]
-            m.geom_conaffinity[self.geoms[i]] = self.conaffinity[self.geoms[i]]
+            d.qpos[w.hq[i, 2]] = self.z[i] + shift
+            d.qvel[w.hv[i]] = 0.0
+            d.qvel[w.hv[i, 2]] = -self.v0
+        w.release(self.layers[k])
 
     def restore(self):
-        self.m.geom_contype[:] = self.contype
-        self.m.geom_conaffinity[:] = self.conaffinity
+        if self.waiting is not None:
+            self.waiting.restore()
 
 
 # ----------------------------------------------------------------------------- pick
