@@ -662,3 +662,43 @@ def test_impact_sub_steps_run_their_own_iterations_and_give_the_phase_its_own_ba
     assert ("drop", True, 3) in seen and ("drop", False, 9) in seen
     assert {it for ph, fine, it in seen if fine} == {3}
     assert w.scene(pile, params).model.opt.iterations == cfg.solver.iterations
+
+
+def test_waiting_grains_collide_with_nothing_stay_put_and_get_their_contacts_back():
+    """The layered drop's and the batched pour's holding pen: waiting grains are held still without
+    contacts, a released grain falls and collides again, restore() gives every geom its contacts back."""
+    from tangle_gym.world.protocol import _WaitingGrains
+
+    sc = build_scene(CFG, [GrainSpec(1)] * 3)
+    m, d = sc.model, mujoco.MjData(sc.model)
+    contype, conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+    for i, z in enumerate((0.02, 0.04, 0.06)):  # one above the other, on the container's axis
+        d.qpos[sc.grain_qadr[i] + 2] = z
+    mujoco.mj_forward(m, d)
+    w = _WaitingGrains(sc, [1, 2])
+    w.snapshot(d)
+    geoms = [np.flatnonzero(m.geom_bodyid == b) for b in sc.grain_body]
+    assert (m.geom_contype[geoms[0]] == contype[geoms[0]]).all()
+    assert not m.geom_contype[np.concatenate(geoms[1:])].any()
+    assert not m.geom_conaffinity[np.concatenate(geoms[1:])].any()
+    q_wait = d.qpos[np.r_[sc.grain_qadr[1]:sc.grain_qadr[1] + 7, sc.grain_qadr[2]:sc.grain_qadr[2] + 7]].copy()
+    for _ in range(200):
+        w.hold(d)
+        mujoco.mj_step(m, d)
+    w.hold(d)
+    assert d.qpos[sc.grain_qadr[0] + 2] < 0.01  # the released grain fell to the floor
+    np.testing.assert_array_equal(
+        d.qpos[np.r_[sc.grain_qadr[1]:sc.grain_qadr[1] + 7, sc.grain_qadr[2]:sc.grain_qadr[2] + 7]], q_wait)
+    w.release([1])
+    w.snapshot(d)
+    assert (m.geom_contype[geoms[1]] == contype[geoms[1]]).all()
+    for _ in range(400):
+        w.hold(d)
+        mujoco.mj_step(m, d)
+    w.hold(d)
+    z0, z1 = d.qpos[sc.grain_qadr[0] + 2], d.qpos[sc.grain_qadr[1] + 2]
+    assert z1 > z0 + 0.5 * GrainSpec(1).thickness  # it landed on the first grain, not through it
+    assert d.qpos[sc.grain_qadr[2] + 2] == 0.06
+    w.restore()
+    np.testing.assert_array_equal(m.geom_contype, contype)
+    np.testing.assert_array_equal(m.geom_conaffinity, conaffinity)
