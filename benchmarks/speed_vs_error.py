@@ -21,6 +21,12 @@ themselves) it measures:
 Every episode is appended to the CSV, so a stopped run resumes; the summary table and the
 plot (wall time against |ratio error|, Pareto front drawn, presets marked) are made from
 the CSV.  ``--deterministic-only`` measures only the deterministic columns (minutes).  Packing fraction is reported by the packing experiment (issue 6), not here.
+
+Wall times are only comparable within one run (these machines are shared and noisy), and a sweep
+resumed over several sessions mixes loads.  ``--retime CSV`` takes the pick times of every setting
+found there (a few episodes of some settings, ``reference`` among them, re-run in one run into
+that CSV with ``--out``) instead of the main CSV's; a re-run episode must pick what the main CSV
+says it picked (the picks are deterministic), and the table marks the re-timed settings.
 """
 from __future__ import annotations
 
@@ -118,6 +124,25 @@ def _current_det(path, settings, args) -> dict:
             and r["n_targets"] == str(args.nt) and r["target_type"] == args.target_type}
 
 
+def _retimed(args, settings, rows) -> dict:
+    """setting -> its pick times (s) in ``--retime`` (its current rows of this scene and plan), after
+    checking that every re-run episode picked what ``rows`` (the main CSV's) say; {} without it."""
+    if not getattr(args, "retime", None):
+        return {}
+    again = _current_picks(Path(args.retime), settings, args)
+    if not any(r["setting"] == "reference" for r in again):
+        raise SystemExit(f"--retime {args.retime}: no reference episode of this physics and scene to time against")
+    picked = {(r["setting"], r["pick_seed"]): r["n_picked"] for r in rows}
+    out = {}
+    for r in again:
+        k = (r["setting"], r["pick_seed"])
+        if k in picked and picked[k] != r["n_picked"]:
+            raise SystemExit(f"--retime {args.retime}: {k[0]} episode {k[1]} picked {r['n_picked']} there and "
+                             f"{picked[k]} in {args.out}: not the same episodes")
+        out.setdefault(r["setting"], []).append(float(r["pick_wall_s"]))
+    return out
+
+
 def _pareto(points):
     """Indices of the points not beaten in both time and error (lower is better)."""
     keep = []
@@ -174,13 +199,19 @@ def report(args, names):
     det = _current_det(out.with_name(out.stem + "_deterministic.csv"), settings, args)
     by = {n: [r for r in rows if r["setting"] == n] for n in names}
     ref = np.array([float(r["picking_ratio"]) for r in by.get("reference", [])])
+    times = {n: [float(r["pick_wall_s"]) for r in by[n]] for n in names}
+    retimed = _retimed(args, settings, rows)
+    times.update({n: t for n, t in retimed.items() if n in times})
     print(f"command: python benchmarks/speed_vs_error.py {' '.join(sys.argv[1:])}")
     print(f"scene: N_t={args.nt} {args.target_type}, N_g={args.ng} type {args.grain_type}; episode e: pile e % "
           f"{args.piles}, pick seed e")
     hdr = (f"{'setting':>22} {'n':>3} {'pick s':>7} {'x ref':>6} {'ratio':>6} {'+-95%':>6} {'diff':>7} {'+-95%':>6} "
            f"{'pen':>5} {'sag ns mm':>9} {'sag sp mm':>9} {'E lift m':>9} {'ok':>5}")
     print(hdr)
-    t_ref = statistics.median(float(r["pick_wall_s"]) for r in by["reference"]) if by.get("reference") else float("nan")
+    if retimed:
+        print(f"pick s of the settings marked *: re-timed in {args.retime} "
+              f"({', '.join(f'{n}: {len(t)}' for n, t in retimed.items())} episodes)")
+    t_ref = statistics.median(times["reference"]) if times.get("reference") else float("nan")
     summary = []
     for n in names:
         rs = by[n]
@@ -192,7 +223,7 @@ def report(args, names):
                       f"{float(dd['energy_gain_lift_m']):>9.1e} {'-':>5}")
             continue
         x = np.array([float(r["picking_ratio"]) for r in rs])
-        t = statistics.median(float(r["pick_wall_s"]) for r in rs)
+        t = statistics.median(times[n])
         ci = mean_ci(x)
         d, dh = welch_diff(x, ref) if n != "reference" and len(x) > 1 and len(ref) > 1 else (0.0, 0.0)
         pen = max(float(r["max_penetration_ratio"]) for r in rs)
@@ -201,10 +232,12 @@ def report(args, names):
         sag_n = float(dd.get("sag_error_nonspiky_m", "nan")) * 1000
         sag_s = float(dd.get("sag_error_spiky_m", "nan")) * 1000
         el = float(dd.get("energy_gain_lift_m", "nan"))
-        print(f"{n:>22} {len(x):>3} {t:>7.2f} {t_ref / t:>6.1f} {x.mean():>6.3f} {ci:>6.3f} {d:>+7.3f} {dh:>6.3f} "
+        label = n + ("*" if n in retimed else "")
+        print(f"{label:>22} {len(x):>3} {t:>7.2f} {t_ref / t:>6.1f} {x.mean():>6.3f} {ci:>6.3f} {d:>+7.3f} {dh:>6.3f} "
               f"{pen:>5.2f} {sag_n:>9.2f} {sag_s:>9.2f} {el:>9.1e} {ok:>2}/{len(x)}")
-        summary.append(dict(setting=n, n=len(x), pick_s=t, ratio=x.mean(), ci=ci, diff=d, diff_ci=dh, pen=pen,
-                            sag_nonspiky_m=sag_n / 1000, sag_spiky_m=sag_s / 1000, energy_lift_m=el, healthy=ok))
+        summary.append(dict(setting=n, n=len(x), pick_s=t, retimed=n in retimed, ratio=x.mean(), ci=ci, diff=d,
+                            diff_ci=dh, pen=pen, sag_nonspiky_m=sag_n / 1000, sag_spiky_m=sag_s / 1000,
+                            energy_lift_m=el, healthy=ok))
     Path(args.out).with_suffix(".json").write_text(json.dumps(summary, indent=1))
     if args.plot and summary:
         _plot(summary, args.plot)
@@ -223,11 +256,13 @@ def _plot(summary, path):
         preset = s["setting"].startswith("preset") or s["setting"] == "reference"
         ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=s["diff_ci"], fmt="s" if preset else "o",
                     color="C3" if preset else ("C0" if i in front else "0.6"), ms=7 if preset else 5, capsize=2)
-        ax.annotate(s["setting"], (s["pick_s"], abs(s["diff"])), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        ax.annotate(s["setting"] + ("*" if s.get("retimed") else ""), (s["pick_s"], abs(s["diff"])), fontsize=7,
+                    xytext=(3, 3), textcoords="offset points")
     f = sorted((pts[i] for i in front))
     ax.plot([p[0] for p in f], [p[1] for p in f], "C0--", lw=1, label="Pareto front")
     ax.set_xscale("log")
-    ax.set_xlabel("wall time per pick episode (s, median)")
+    ax.set_xlabel("wall time per pick episode (s, median)"
+                  + ("; *: re-timed together in one run" if any(s.get("retimed") for s in summary) else ""))
     ax.set_ylabel("|mean picking ratio - reference| (95 % CI bars)")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("Speed against error, one knob at a time from `reference` (squares: presets)", fontsize=9)
@@ -250,6 +285,9 @@ def main(argv=None):
     ap.add_argument("--plot", default="docs/img/speed_vs_error.png")
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--report-only", action="store_true", help="only print the table and plot from the CSV")
+    ap.add_argument("--retime", default=None, metavar="CSV",
+                    help="take the pick times of the settings in CSV (re-run there in one run, reference among "
+                         "them) instead of --out's; their picks must match")
     ap.add_argument("--deterministic-only", action="store_true",
                     help="only the deterministic measures (sag, energy gain on a pile of --nt targets), no picks")
     args = ap.parse_args(argv)

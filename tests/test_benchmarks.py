@@ -273,3 +273,45 @@ def test_speed_vs_error_resumes_and_never_reports_rows_of_other_physics(tmp_path
     out.write_text("setting,config_key,pile_seed,pick_seed\nreference,x,0,0\n")  # no scene columns
     with pytest.raises(SystemExit, match="n_targets"):
         main(argv + ["--report-only"])
+
+
+def test_speed_vs_error_retime_takes_the_times_of_one_run_and_checks_its_picks(tmp_path, capsys):
+    """--retime: the pick times of the settings re-run in another CSV replace the main CSV's (and only
+    theirs); a re-run episode that picked otherwise, or a re-time without reference, is refused."""
+    import csv
+
+    from speed_vs_error import FIELDS, _settings, main
+
+    keys = {n: c.key() for n, c in _settings().items()}
+
+    def write(path, rows):
+        with path.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=FIELDS)
+            w.writeheader()
+            for setting, seed, picked, wall in rows:
+                w.writerow(dict(setting=setting, config_key=keys[setting], n_targets=3, n_grains=2, grain_type=4,
+                                target_type="spiky", pile_seed=0, pick_seed=seed, n_picked=picked,
+                                picking_ratio=picked / 3, pick_wall_s=wall, pile_wall_s=1.0, healthy=1,
+                                max_penetration_ratio=0.5, problems=""))
+
+    out, again = tmp_path / "sve.csv", tmp_path / "again.csv"
+    main_rows = [(s, e, p, w) for s, w in (("reference", 30.0), ("preset fast", 3.0), ("iterations=10", 10.0))
+                 for e, p in ((0, 0), (1, 1))]
+    write(out, main_rows)
+    argv = ["--episodes", "2", "--piles", "1", "--nt", "3", "--ng", "2", "--out", str(out), "--plot", "",
+            "--report-only"]
+    main(argv)
+    plain = {ln.split()[0]: ln.split() for ln in capsys.readouterr().out.splitlines() if ln.strip()}
+    assert plain["preset"][4] == "10.0"  # "preset fast": 30 / 3 s
+    write(again, [("reference", 0, 0, 8.0), ("reference", 1, 1, 8.0), ("preset fast", 0, 0, 2.0)])
+    main(argv + ["--retime", str(again)])
+    lines = {ln.split()[0]: ln.split() for ln in capsys.readouterr().out.splitlines() if ln.strip()}
+    assert lines["reference*"][2] == "8.00" and lines["preset"][1] == "fast*" and lines["preset"][3] == "2.00"
+    assert lines["preset"][4] == "4.0"  # re-timed together: 8 / 2 s
+    assert lines["iterations=10"][2] == "10.00" and lines["iterations=10"][3] == "0.8"  # not re-timed: its own time
+    write(again, [("reference", 0, 0, 8.0), ("preset fast", 1, 0, 2.0)])  # episode 1 picked 1 in the main CSV
+    with pytest.raises(SystemExit, match="not the same episodes"):
+        main(argv + ["--retime", str(again)])
+    write(again, [("preset fast", 0, 0, 2.0)])
+    with pytest.raises(SystemExit, match="no reference"):
+        main(argv + ["--retime", str(again)])
