@@ -556,6 +556,22 @@ def test_left_behind_rule_on_constructed_states():
     assert frozen.tolist() == [True, True, False]
 
 
+def test_another_mujoco_version_gets_other_keys(monkeypatch):
+    """A pile or a result row simulated by one MuJoCo is never taken for another's: the
+    version enters every key, except the recorded one's (whose keys the caches and docs/data
+    rows carry)."""
+    from tangle_gym.world import config as C
+
+    ref = default_config("reference")
+    monkeypatch.setattr(C.mujoco, "__version__", C.RECORDED_MUJOCO)
+    recorded = (ref.key(), ref.settle_key(), ref.pile_key(50, "spiky", 0))
+    monkeypatch.setattr(C.mujoco, "__version__", "4.1.0")
+    other = (ref.key(), ref.settle_key(), ref.pile_key(50, "spiky", 0))
+    assert all(a != b for a, b in zip(recorded, other))
+    monkeypatch.setattr(C.mujoco, "__version__", "4.2.0")
+    assert all(a != b for a, b in zip(other, (ref.key(), ref.settle_key(), ref.pile_key(50, "spiky", 0))))
+
+
 def test_config_fields_at_their_neutral_value_leave_the_key_alone():
     """Knobs added after results were recorded enter the keys only when used, so that the
     reference preset's cached piles and result rows stay valid (and stay apart from users');
@@ -584,7 +600,7 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
     # the settle key the reference piles and every granular row were recorded with (until 0.2.0
     # the one key of everything), and the pick key of pick physics 0.3.0; a physics bump moves
     # one of them on purpose, and then its pin moves with it
-    if (C.SETTLE_PHYSICS, C.PICK_PHYSICS) == ("0.2.0", "0.3.0"):
+    if (C.SETTLE_PHYSICS, C.PICK_PHYSICS, C.RECORDED_MUJOCO) == ("0.2.0", "0.3.0", mujoco.__version__):
         assert ref.settle_key() == "349df957feac6f41de30"
         assert ref.key() == "068640f9cef1f57da880"
     with pytest.raises(ValueError):

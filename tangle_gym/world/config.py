@@ -14,6 +14,7 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
 __all__ = [
@@ -360,6 +361,12 @@ class HealthConfig:
 SETTLE_PHYSICS = "0.2.0"
 PICK_PHYSICS = "0.3.0"
 
+#: The MuJoCo every cached pile and result row so far was simulated with.  Another MuJoCo
+#: simulates the same config otherwise (4.1.0 picked other counts of the same seeds and flagged
+#: type-4 picks unhealthy), so its version enters both keys: a cache or a row of one version is
+#: never reused by another.  At this version it is left out, so that the recorded keys stand.
+RECORDED_MUJOCO = "4.0.1"
+
 #: Fields that cannot change a settled pile or a granular run (they act in the pick, or only
 #: judge its health): :meth:`WorldConfig.settle_key` hashes them at these fixed values, so that
 #: changing them keeps every cached pile and granular row.  (Older pick-only fields, the magnet's
@@ -393,13 +400,14 @@ class WorldConfig:
         return dataclasses.asdict(self)
 
     def key(self, *parts) -> str:
-        """Stable hash of every constant and the pick physics (and ``parts``): the key of picks
-        and of their result rows."""
+        """Stable hash of every constant, the pick physics and the MuJoCo version (and
+        ``parts``): the key of picks and of their result rows."""
         return self._digest(PICK_PHYSICS, self.to_dict(), parts)
 
     def settle_key(self, *parts) -> str:
         """Stable hash of what a settled pile or a granular experiment depends on (and ``parts``):
-        every constant but the pick-only ones of ``_NOT_IN_SETTLE``, and the settle physics."""
+        every constant but the pick-only ones of ``_NOT_IN_SETTLE``, the settle physics and the
+        MuJoCo version."""
         d = self.to_dict()
         for (sub, name), pinned in _NOT_IN_SETTLE.items():
             d[sub][name] = pinned
@@ -410,6 +418,8 @@ class WorldConfig:
         for (sub, name), neutral in _KEY_NEUTRAL.items():
             if d[sub][name] == neutral:
                 del d[sub][name]
+        if mujoco.__version__ != RECORDED_MUJOCO:
+            version = f"{version}+mujoco{mujoco.__version__}"
         blob = json.dumps([version, d, [str(p) for p in parts]], sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
