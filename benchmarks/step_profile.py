@@ -10,7 +10,10 @@ one at a time (iterations, cone, islands, warm start, integrator) and MuJoCo's e
 pool (``mju_threadpool``, 1 and 2 threads) from the approach state.  ``--preset`` may carry
 ``bench_world.py``'s changes (``default:container.diameter=0.2``).  ``J nnz`` and ``AR nnz``
 are the mean non-zeros per constraint row of the Jacobian and of J M^-1 J' (what a PGS sweep
-walks), where MuJoCo stores them sparse (``n/a`` where dense).
+walks), where MuJoCo stores them sparse (``n/a`` where dense).  ``--save-states F`` writes the
+four timed states to ``F`` (.npz); ``--load-states F`` times those instead of this run's pick's,
+so that two MuJoCo versions (or two machines) are timed from the very same states (the scene
+must be the same: preset, counts, target type, ``--root``).
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from collections import Counter
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
@@ -56,6 +60,8 @@ def main(argv=None):
     ap.add_argument("--ng", type=int, default=50)
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--options", action="store_true")
+    ap.add_argument("--save-states", default=None, help="write the timed states to this .npz")
+    ap.add_argument("--load-states", default=None, help="time the states of this .npz (from --save-states)")
     ap.add_argument("--root", choices=("middle", "base"), default=None,
                     help="which strand link carries the free joint (default: the preset's)")
     a = ap.parse_args(argv)
@@ -71,9 +77,23 @@ def main(argv=None):
         frames.setdefault(phase, []).append((data.qpos.copy(), data.qvel.copy(), data.mocap_pos.copy(),
                                              data.xfrc_applied.copy()))
 
-    w.pick(pile, params, seed=0, observer=obs)
+    phases = ("drop", "approach", "lift", "hold")
     scene = w.scene(pile, params)
     m = scene.model
+    if a.load_states:
+        with np.load(a.load_states) as z:
+            if tuple(z["shape"]) != (m.nq, m.nv, m.nmocap):
+                raise SystemExit(f"{a.load_states}: states of another scene (nq, nv, nmocap = {tuple(z['shape'])}, "
+                                 f"this one {(m.nq, m.nv, m.nmocap)})")
+            states = {ph: tuple(z[f"{ph}_{k}"] for k in range(4)) for ph in phases}
+            source = f"states from {a.load_states} (saved by MuJoCo {z['mujoco']})"
+    else:
+        w.pick(pile, params, seed=0, observer=obs)
+        states = {ph: frames[ph][len(frames[ph]) // 2] for ph in phases}
+        source = "states from the middle of each phase of this run's pick (seed 0)"
+    if a.save_states:
+        np.savez(a.save_states, shape=np.array([m.nq, m.nv, m.nmocap]), mujoco=mujoco.__version__,
+                 **{f"{ph}_{k}": x for ph in phases for k, x in enumerate(states[ph])})
     grains, targets = set(scene.grain_geoms.tolist()), set(scene.target_geoms.tolist())
 
     def kind(g):
@@ -81,12 +101,12 @@ def main(argv=None):
 
     print(f"command: python benchmarks/step_profile.py {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"{a.preset}: {a.nt} {a.target_type} targets, {a.ng} type-4 grains, strands rooted at their "
-          f"{cfg.targets.root}; bodies {m.nbody}, geoms {m.ngeom}, dofs {m.nv}")
+          f"{cfg.targets.root}; bodies {m.nbody}, geoms {m.ngeom}, dofs {m.nv}; MuJoCo {mujoco.__version__}; {source}")
     print(f"{'phase':>9} {'ms/step':>8} {'contacts':>8} {'rows':>6} {'collision':>9} {'projection':>10} {'solver':>7} "
           f"{'J nnz':>6} {'AR nnz':>6}")
     sparse = mujoco.mj_isSparse(m)
-    for phase in ("drop", "approach", "lift", "hold"):
-        st = frames[phase][len(frames[phase]) // 2]
+    for phase in phases:
+        st = states[phase]
         ms, d, per = _time(m, st, a.steps)
         nnz = [f"{float(x[:d.nefc].mean()):>6.1f}" if sparse and d.nefc else f"{'n/a':>6}"
                for x in (d.efc_J_rownnz, d.efc_AR_rownnz)]
@@ -95,7 +115,7 @@ def main(argv=None):
         pairs = Counter(tuple(sorted((kind(d.contact.geom1[i]), kind(d.contact.geom2[i])))) for i in range(d.ncon))
         print(f"{'':>9} contacts by pair: " + ", ".join(f"{p[0]}-{p[1]} {n}" for p, n in pairs.most_common()))
     if a.options:
-        st = frames["approach"][len(frames["approach"]) // 2]
+        st = states["approach"]
         base = _time(m, st, a.steps)[0]
         print(f"\nsolver options from one approach state (ms/step; baseline {base:.2f}, same run):")
         D = mujoco.mjtDisableBit

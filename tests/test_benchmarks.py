@@ -229,6 +229,37 @@ def test_step_profile_takes_a_preset_variant(capsys):
             assert len(f) == 9 and 1.0 <= float(f[7]) and (1.0 <= float(f[8]) or f[8] == "n/a")
 
 
+def test_step_profile_times_saved_states_of_the_same_scene_only(tmp_path, capsys):
+    """--save-states then --load-states times the very same states (same contacts and rows in
+    every phase: what lets two MuJoCo versions be timed alike); another scene's are refused."""
+    from step_profile import main
+
+    states = tmp_path / "s.npz"
+    base = ["--preset", "fast", "--nt", "3", "--ng", "4", "--steps", "2"]
+
+    def table(text):
+        return {ln.split()[0]: ln.split()[2:4] for ln in text.splitlines()
+                if ln.split()[:1] and ln.split()[0] in ("drop", "approach", "lift", "hold")}
+
+    main(base + ["--save-states", str(states)])
+    saved = table(capsys.readouterr().out)
+    main(base + ["--load-states", str(states)])
+    text = capsys.readouterr().out
+    assert f"states from {states} (saved by MuJoCo" in text
+    assert table(text) == saved and len(saved) == 4
+    with np.load(states) as z:  # the hold's state in every phase's place: every phase reads the hold's
+        d = {k: z[k] for k in z.files}
+    for ph in ("drop", "approach", "lift"):
+        for k in range(4):
+            d[f"{ph}_{k}"] = d[f"hold_{k}"]
+    np.savez(tmp_path / "h.npz", **d)
+    main(base + ["--load-states", str(tmp_path / "h.npz")])
+    assert set(map(tuple, table(capsys.readouterr().out).values())) == {tuple(saved["hold"])}
+    assert saved["drop"] != saved["hold"]
+    with pytest.raises(SystemExit, match="states of another scene"):
+        main(["--preset", "fast", "--nt", "3", "--ng", "5", "--steps", "2", "--load-states", str(states)])
+
+
 def test_speed_vs_error_resumes_and_never_reports_rows_of_other_physics(tmp_path, capsys):
     """Picks and deterministic rows carry their physics' key: a resumed run skips what is current,
     re-measures what is not, and reports only current rows; a CSV without keys is refused."""
@@ -315,3 +346,23 @@ def test_speed_vs_error_retime_takes_the_times_of_one_run_and_checks_its_picks(t
     write(again, [("preset fast", 0, 0, 2.0)])
     with pytest.raises(SystemExit, match="no reference"):
         main(argv + ["--retime", str(again)])
+
+
+def test_mujoco_version_probe_exact_distance_and_shallow_contacts():
+    """The probe's exact capsule-to-box distance on constructed poses, and MuJoCo's reported
+    distances matching it for contacts shallower than the capsule's radius (exact within
+    0.007 mm at 4.0.1 and 4.1.0; deeper ones differ between versions, docs/performance.md)."""
+    from mujoco_version_probe import SPIKE_HALF_LENGTH, SPIKE_RADIUS, WALL_HALF, capsule_box, exact_signed_distance
+
+    z, x = np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]])
+    gap = exact_signed_distance(np.array([[WALL_HALF[0] + SPIKE_RADIUS + 0.001, 0.0, 0.0]]), z)
+    assert gap == pytest.approx([0.001], abs=1e-9)  # standing beside the face, 1 mm clear
+    end_on = exact_signed_distance(np.array([[WALL_HALF[0] + SPIKE_HALF_LENGTH, 0.0, 0.0]]), x)
+    assert end_on == pytest.approx([-SPIKE_RADIUS], abs=1e-9)  # its tip's segment end on the face
+    inside = exact_signed_distance(np.array([[0.0, 0.0, 0.0]]), z)
+    assert inside == pytest.approx([-(WALL_HALF[0] + SPIKE_RADIUS)], abs=1e-9)
+    reported, exact = capsule_box(400, seed=1)
+    shallow = np.isfinite(reported) & (exact > -SPIKE_RADIUS)
+    assert shallow.sum() > 20
+    assert np.abs(reported[shallow] - exact[shallow]).max() < 2e-5
+    assert np.isnan(reported[exact > 1e-4]).all()  # no contact reported at a clear gap

@@ -344,6 +344,9 @@ class HealthConfig:
     #: at 0.99, within 1 % of that point.  Measured: pours, shakes and magnet presses reach
     #: 0.8 to 0.98 routinely at every preset (soft millimetre contacts); the report keeps the
     #: maximum (``max_penetration_ratio``) so that a user can apply a stricter bound.
+    #: MuJoCo 4.0.1 caps a capsule-box depth there too (at radius + the box's half-size);
+    #: 4.1.0 reports capsule-box depths up to 1.8x it (a spike deep in a wall box) and so
+    #: flags spiky pours that 4.0.1 reads at 0.82 to 0.98 (benchmarks/mujoco_version_probe.py)
     max_penetration_ratio: float = 0.99
     #: m, the world box is |x|,|y| < this, -0.01 < z < world_height: the floor's drawn half-size
     #: (0.3 m until pick physics 0.3.0 flagged a grain that fell off the magnet, bounced off the
