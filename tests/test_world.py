@@ -313,6 +313,74 @@ def test_a_grain_hooked_over_the_rim_is_not_in_the_wall_but_one_through_it_is():
         assert mon.end(d).grains_in_wall == flagged, z
 
 
+def test_a_strand_threaded_through_the_wall_is_flagged_one_pressed_into_it_or_draped_over_it_is_not():
+    """Strands' stems are checked for the wall (fast spiky pours left strands threaded through
+    it, unflagged, until session 14): a straight strand crossing the wall below the rim is in it,
+    one whose tip is pressed 2 mm into the inner face (a soft contact, short of the mid-plane)
+    or that crosses above the rim (draped) is not, nor one lying inside."""
+    from scipy.spatial.transform import Rotation
+
+    from tangle_gym.world.protocol import _chain_qpos
+
+    sc = build_scene(CFG, (), 2, "spiky")
+    d = mujoco.MjData(sc.model)
+    mon = HealthMonitor(sc)
+    tc, r_in, t, rim = CFG.targets, CFG.container.diameter / 2, sc.wall_thickness, CFG.container.height
+
+    def judge(tip_r, z):
+        """Strand 0 sloping down along +x (60 mm across, 80 mm up) to its tip at radius ``tip_r``
+        and height ``z``; strand 1 the same, mirrored, with its tip 30 mm from the centre."""
+        slope = Rotation.from_euler("y", np.arctan2(0.08, 0.06))  # x turned down by 53 degrees
+        u = slope.apply([1.0, 0.0, 0.0])
+        tips = np.array([[tip_r, 0.0, z], [-0.03, 0.0, 0.01]])
+        dirs = np.array([u, u * [-1, 1, 1]])
+        orient = [Rotation.from_matrix(np.stack([np.stack([v, [0, 1, 0], np.cross(v, [0, 1, 0])], 1) for v in dirs]))]
+        orient *= tc.n_links
+        starts = [tips - (tc.length - j * tc.link_length) * dirs for j in range(tc.n_links)]
+        d.qpos[: sc.n_target_qpos] = _chain_qpos(sc, orient, starts)
+        mujoco.mj_kinematics(sc.model, d)
+        tip = d.xpos[sc.target_bodies[:, -1]] + tc.link_length * d.xmat[sc.target_bodies[:, -1]][:, [0, 3, 6]]
+        assert np.allclose(tip, tips, atol=1e-9)  # the tips where they were put
+        mon.begin(d, "wall")
+        return mon.end(d).targets_in_wall
+
+    assert judge(r_in - 0.005, 0.02) == 0  # both inside
+    assert judge(r_in + 0.0015, 0.02) == 0  # tip 2 mm deep in the inner face: short of the mid-plane
+    assert judge(r_in + t + 0.01, 0.02) == 1  # threaded through the wall
+    assert judge(r_in + t / 2 + 0.001, 0.02) == 1  # past the mid-plane: pushed out of the far side
+    assert judge(r_in + t + 0.01, rim + tc.thickness) == 0  # draped over the rim
+    assert judge(r_in + t + 0.01, rim - 0.025) == 1  # crossing 13 to 19 mm higher: still below the rim
+
+
+def test_a_pile_cached_before_the_strand_wall_check_is_judged_on_load(tmp_path, monkeypatch):
+    """A pile file written before the strands' wall check (no ``targets_in_wall`` in its report)
+    is judged on load from its final state, never passed as clean by default."""
+    import json
+
+    from tangle_gym.world import World
+
+    cfg = default_config("fast")
+    World(cfg, cache_dir=tmp_path).pile(0, "non-spiky", 3)
+    (path,) = tmp_path.glob("pile-*.npz")
+    with np.load(path) as z:
+        files = {k: z[k] for k in z.files}
+    phases = json.loads(str(files["health"]))
+    assert all(ph["targets_in_wall"] == 0 for ph in phases)
+    fresh = World(cfg, cache_dir=tmp_path)
+    monkeypatch.setattr(World, "_targets_in_wall", lambda self, *a: pytest.fail("judged a current file"))
+    assert fresh.pile(0, "non-spiky", 3).health.ok
+    for ph in phases:
+        del ph["targets_in_wall"]
+    files["health"] = np.array(json.dumps(phases))
+    np.savez(path, **files)
+    monkeypatch.setattr(World, "_targets_in_wall", lambda self, n, tt, q: 2 if (n, tt, q.size) == (3, "non-spiky", files["qpos"].size) else -1)
+    old = World(cfg, cache_dir=tmp_path).pile(0, "non-spiky", 3)
+    assert [ph.targets_in_wall for ph in old.health.phases] == [0] * (len(phases) - 1) + [2]
+    assert not old.health.ok and "targets_in_wall=2" in old.health.problems[-1]
+    monkeypatch.undo()
+    assert World(cfg, cache_dir=tmp_path)._targets_in_wall(3, "non-spiky", files["qpos"]) == 0  # the real judge
+
+
 def test_health_monitor_flags_bad_states():
     sc = build_scene(CFG, [GrainSpec(1)])
     d = mujoco.MjData(sc.model)
@@ -572,6 +640,26 @@ def test_another_mujoco_version_gets_other_keys(monkeypatch):
     assert all(a != b for a, b in zip(other, (ref.key(), ref.settle_key(), ref.pile_key(50, "spiky", 0))))
 
 
+def test_strand_wall_thickness_acts_on_scenes_with_targets_and_their_keys_only():
+    """``fast`` pours its piles between 8 mm staves: scenes with targets get them (and the health
+    checks read them), granular scenes keep ``wall_thickness``, and so do the granular runs' keys;
+    the pile and pick keys move."""
+    fast = default_config("fast")
+    plain = fast.replace(container=dataclasses.replace(fast.container, strand_wall_thickness=None))
+    assert fast.container.strand_wall_thickness == 0.008 and fast.container.wall_thickness == 0.004
+    for n_targets, wall in ((2, 0.008), (0, 0.004)):
+        sc = build_scene(fast, [GrainSpec(1)], n_targets, "spiky")
+        staves = [g for g in range(sc.model.ngeom) if (sc.model.geom(g).name or "").startswith("stave")]
+        assert len(staves) == fast.container.n_staves and sc.wall_thickness == wall
+        assert np.allclose(sc.model.geom_size[staves, 0], wall / 2)
+        r = np.hypot(*sc.model.geom_pos[staves, :2].T)  # inner faces where they were
+        assert np.allclose(r - wall / 2, fast.container.diameter / 2)
+    assert fast.settle_key() == plain.settle_key()
+    assert fast.pile_key(30, "spiky", 0) != plain.pile_key(30, "spiky", 0) and fast.key() != plain.key()
+    with pytest.raises(ValueError, match="strand_wall_thickness"):
+        dataclasses.replace(fast.container, strand_wall_thickness=0.0)
+
+
 def test_config_fields_at_their_neutral_value_leave_the_key_alone():
     """Knobs added after results were recorded enter the keys only when used, so that the
     reference preset's cached piles and result rows stay valid (and stay apart from users');
@@ -590,8 +678,10 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
         if (sub, name) in C._NOT_IN_SETTLE:
             continue
         assert getattr(getattr(ref, sub), name) == neutral
-        used = changed(sub, name, other(neutral))
-        assert used.key() != ref.key() and used.settle_key() != ref.settle_key(), (sub, name)
+        used = changed(sub, name, other(0.004 if neutral is None and sub == "container" else neutral))
+        assert used.key() != ref.key() and used.pile_key(50, "spiky", 0) != ref.pile_key(50, "spiky", 0), (sub, name)
+        # pile-only fields stay out of the granular runs' key
+        assert (used.settle_key() == ref.settle_key()) == ((sub, name) in C._PILE_ONLY), (sub, name)
     for (sub, name), pinned in C._NOT_IN_SETTLE.items():
         used = changed(sub, name, other(getattr(getattr(ref, sub), name)))
         assert used.settle_key() == ref.settle_key() and used.pile_key(50, "spiky", 0) == ref.pile_key(50, "spiky", 0)

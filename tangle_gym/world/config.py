@@ -128,13 +128,27 @@ class ContainerConfig:
     diameter: float = 0.100
     height: float = 0.060
     wall_thickness: float = 0.004
+    #: m, the staves' thickness in scenes with targets (piles, picks; None: ``wall_thickness``).
+    #: Thin stems pressed by the pile sink into the wall (soft contacts) and, past its mid-plane,
+    #: are pushed out of the far side: the strand threads through it and stays (the health
+    #: report's ``targets_in_wall``).  With 4 mm walls that left 10 of 16 spiky ``fast`` piles
+    #: (N_t = 20, 30, 50) threaded, ``default`` 1 of 16, ``reference`` 0 of 4; with 8 mm at
+    #: ``fast`` 0 of 16 (docs/performance.md, session 14).  The inside is unchanged; granular
+    #: runs (no targets) keep ``wall_thickness``, and so do their keys
+    strand_wall_thickness: float | None = None
     n_staves: int = 24
     friction: float = 0.5
 
     def __post_init__(self):
         _check_positive(self, "diameter", "height", "wall_thickness")
+        if self.strand_wall_thickness is not None:
+            _check_positive(self, "strand_wall_thickness")
         if self.n_staves < 8:
             raise ValueError("n_staves must be >= 8 to approximate a cylinder")
+
+    def wall(self, with_targets: bool) -> float:
+        """The staves' thickness (m) of a scene with or without targets."""
+        return self.strand_wall_thickness if with_targets and self.strand_wall_thickness is not None else self.wall_thickness
 
 
 @dataclass(frozen=True)
@@ -376,10 +390,15 @@ RECORDED_MUJOCO = "4.0.1"
 #: and the drop's, stay in the settle key: pinning them now would retire the caches it keeps.)
 _NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_width"): 0.3}
 
+#: Fields that act only in scenes with targets: hashed into pile keys (and pick keys), pinned at
+#: these values in the settle key of the granular experiments, whose scenes hold no targets
+_PILE_ONLY = {("container", "strand_wall_thickness"): None}
+
 #: Fields added after their configs' results were recorded, with the value that reproduces the
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
 #: caches and result rows of configs that do not use it stay valid (tested)
 _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None,
+                ("container", "strand_wall_thickness"): None,
                 ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0,
                 ("protocol", "drop_in_layers"): False}
 
@@ -407,12 +426,12 @@ class WorldConfig:
         ``parts``): the key of picks and of their result rows."""
         return self._digest(PICK_PHYSICS, self.to_dict(), parts)
 
-    def settle_key(self, *parts) -> str:
-        """Stable hash of what a settled pile or a granular experiment depends on (and ``parts``):
-        every constant but the pick-only ones of ``_NOT_IN_SETTLE``, the settle physics and the
-        MuJoCo version."""
+    def settle_key(self, *parts, _pile: bool = False) -> str:
+        """Stable hash of what a granular experiment depends on (and ``parts``): every constant
+        but the pick-only ones of ``_NOT_IN_SETTLE`` and the pile-only ones of ``_PILE_ONLY``,
+        the settle physics and the MuJoCo version."""
         d = self.to_dict()
-        for (sub, name), pinned in _NOT_IN_SETTLE.items():
+        for (sub, name), pinned in _NOT_IN_SETTLE.items() | (() if _pile else _PILE_ONLY.items()):
             d[sub][name] = pinned
         return self._digest(SETTLE_PHYSICS, d, parts)
 
@@ -427,8 +446,9 @@ class WorldConfig:
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
     def pile_key(self, n_targets: int, target_type: str, seed: int) -> str:
-        """The cache key of the settled pile (seed, target type, count) of this physics."""
-        return self.settle_key("pile", n_targets, target_type, seed)
+        """The cache key of the settled pile (seed, target type, count) of this physics: the
+        settle key's constants and the pile-only ones."""
+        return self.settle_key("pile", n_targets, target_type, seed, _pile=True)
 
 
 def _reference() -> WorldConfig:
@@ -450,6 +470,9 @@ def _fast() -> WorldConfig:
     return WorldConfig(
         preset="fast",
         solver=SolverConfig(timestep=0.001, iterations=6),
+        # 8 mm staves around the piles: at 4 mm 10 of 16 spiky piles threaded a strand through the
+        # wall (session 14); the granular runs at fast keep 4 mm (and their rows)
+        container=ContainerConfig(strand_wall_thickness=0.008),
         targets=TargetConfig(n_links=8),
         protocol=ProtocolConfig(shake_time=0.6, settle_time=0.3, drop_settle_time=0.2, hold_time=0.15,
                                 freeze_left_behind=True),

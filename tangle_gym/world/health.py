@@ -2,8 +2,8 @@
 
 Watches, for each phase: MuJoCo warnings (``data.warning``), NaN/inf in the
 state, kinetic blow-up (a body faster than ``HealthConfig.max_speed``),
-bodies outside the world box or below the floor, grains whose centre line
-passes through the container wall, and the deepest contact penetration, both
+bodies outside the world box or below the floor, grains and strands whose centre
+line passes through the container wall, and the deepest contact penetration, both
 in metres and relative to the two geoms' combined half-thicknesses
 (``penetration_ratio``: at 1 the centre lines or mid-planes of the two bodies
 meet, the point where one body can pass through the other, i.e. tunnel).
@@ -34,6 +34,12 @@ class PhaseHealth:
     escaped: int = 0
     below_floor: int = 0
     grains_in_wall: int = 0
+    #: strands with a point of a stem's centre line past the container wall's mid-plane (below
+    #: the rim, deeper than the stem's radius from the outer face): the wall pushes such a point
+    #: out of the far side, so the strand threads through it (tunnelled).  A stem pressed less
+    #: deep is a soft contact (the penetration ratio judges it) and springs back; spikes are
+    #: judged by the ratio alone
+    targets_in_wall: int = 0
     max_penetration: float = 0.0
     max_penetration_ratio: float = 0.0
     penetration_exceeded: bool = False
@@ -41,7 +47,7 @@ class PhaseHealth:
     @property
     def ok(self) -> bool:
         return not (self.warnings or self.nan or self.speed_blowup or self.escaped or self.below_floor
-                    or self.grains_in_wall or self.penetration_exceeded)
+                    or self.grains_in_wall or self.targets_in_wall or self.penetration_exceeded)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -68,7 +74,7 @@ class HealthReport:
                 continue
             bits = [f"{k} x{v}" for k, v in p.warnings.items()]
             bits += [n for n in ("nan", "speed_blowup", "penetration_exceeded") if getattr(p, n)]
-            bits += [f"{n}={getattr(p, n)}" for n in ("escaped", "below_floor", "grains_in_wall") if getattr(p, n)]
+            bits += [f"{n}={getattr(p, n)}" for n in ("escaped", "below_floor", "grains_in_wall", "targets_in_wall") if getattr(p, n)]
             out.append(f"{p.phase}: " + ", ".join(bits))
         return out
 
@@ -117,6 +123,11 @@ class HealthMonitor:
         self._line_pts = np.concatenate(pts) if pts else np.zeros((0, 3))
         self._line_grain = np.array(owner, int)
         self._line_radius = np.array(radius)
+        # points along every strand link's stem (body frame: along x from 0 to the link length, at
+        # most a thickness apart), for the same wall check on the strands
+        tc = scene.cfg.targets
+        n = int(np.ceil(tc.link_length / tc.thickness)) + 1
+        self._stem_s = np.linspace(0.0, tc.link_length, n)
         self._phase = None
         self._warn0 = None
 
@@ -168,8 +179,23 @@ class HealthMonitor:
             x = data.xpos[b] + np.einsum("nij,nj->ni", data.xmat[b].reshape(-1, 3, 3), self._line_pts)
             cpos = data.mocap_pos[sc.container_mocap]
             r = np.hypot(x[:, 0] - cpos[0], x[:, 1] - cpos[1])
-            h, t = self._line_radius, sc.cfg.container.wall_thickness
+            h, t = self._line_radius, sc.wall_thickness
             inside = (r > self.r_in + h) & (r < self.r_in + t - h) & (x[:, 2] < self.wall_h - h)
             p.grains_in_wall = int(np.unique(self._line_grain[inside]).size)
+        p.targets_in_wall = self.targets_in_wall(data)
         self._phase = None
         return p
+
+    def targets_in_wall(self, data) -> int:
+        """Strands with a point of a stem's centre line past the container wall's mid-plane (below
+        the rim, deeper than the stem's radius from the outer face) in ``data``'s current poses."""
+        sc = self.scene
+        if not sc.n_targets:
+            return 0
+        b = sc.target_bodies.ravel()  # (N_t * n_links,) strand-major
+        x = data.xpos[b][:, None, :] + self._stem_s[None, :, None] * data.xmat[b][:, None, [0, 3, 6]]
+        cpos = data.mocap_pos[sc.container_mocap]
+        r = np.hypot(x[..., 0] - cpos[0], x[..., 1] - cpos[1])
+        h, t = sc.cfg.targets.thickness / 2, sc.wall_thickness
+        inside = (r > self.r_in + t / 2) & (r < self.r_in + t - h) & (x[..., 2] < self.wall_h - h)
+        return int(inside.reshape(sc.n_targets, -1).any(axis=1).sum())

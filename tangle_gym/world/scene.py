@@ -91,6 +91,8 @@ class Scene:
     grain_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     target_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     lid_mocap: int = -1
+    #: m, the thickness of the container's staves (``ContainerConfig.wall``)
+    wall_thickness: float = 0.0
 
     @property
     def n_grains(self) -> int:
@@ -126,9 +128,11 @@ def _set_contact(geom, group: int, cfg: WorldConfig, friction: float, torsional:
     geom.margin = cfg.solver.margin
 
 
-def _add_staves(body, cfg: WorldConfig, r_in: float, z0: float, height: float, n: int, name: str, friction: float):
-    """A cylindrical wall of ``n`` boxes tangent to the inner radius ``r_in``, from z0 to z0 + height."""
-    t = cfg.container.wall_thickness
+def _add_staves(body, cfg: WorldConfig, r_in: float, z0: float, height: float, n: int, name: str, friction: float,
+                thickness: float | None = None):
+    """A cylindrical wall of ``n`` boxes tangent to the inner radius ``r_in``, from z0 to z0 + height,
+    ``thickness`` thick (m; None: the container's ``wall_thickness``)."""
+    t = cfg.container.wall_thickness if thickness is None else thickness
     half_w = (r_in + t) * np.tan(np.pi / n) + 1e-4  # wide enough to close the gaps
     for k in range(n):
         a = 2 * np.pi * k / n
@@ -152,7 +156,7 @@ def _add_plate_with_hole(body, cfg: WorldConfig, r_hole: float, r_out: float, z:
         _set_contact(g, STATIC, cfg, friction)
 
 
-def _add_container(spec: mujoco.MjSpec, cfg: WorldConfig):
+def _add_container(spec: mujoco.MjSpec, cfg: WorldConfig, wall: float | None = None):
     c = cfg.container
     body = spec.worldbody.add_body(name="container", mocap=True)
     r_in = c.diameter / 2
@@ -160,7 +164,7 @@ def _add_container(spec: mujoco.MjSpec, cfg: WorldConfig):
     floor = body.add_geom(name="container_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                           size=[r_in + t, t / 2, 0], pos=[0, 0, -t / 2], rgba=[0.55, 0.55, 0.6, 1])
     _set_contact(floor, STATIC, cfg, c.friction)
-    _add_staves(body, cfg, r_in, 0.0, c.height, c.n_staves, "stave", c.friction)
+    _add_staves(body, cfg, r_in, 0.0, c.height, c.n_staves, "stave", c.friction, thickness=wall)
 
 
 def hourglass(d_c: float, d_h: float, h_upper: float, h_lower: float, funnel_length: float):
@@ -391,7 +395,12 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
     gb = [_add_grain(spec, cfg, i, gs) for i, gs in enumerate(grain_specs)]
     if magnet:
         _add_magnet(spec, cfg)
-    (container or _add_container)(spec, cfg)
+    wall = cfg.container.wall(n_targets > 0)
+    if container is None:
+        _add_container(spec, cfg, wall)
+    else:
+        container(spec, cfg)
+        wall = cfg.container.wall_thickness
     n_beads = sum(len(body.geoms) for (body, _), gs in zip(gb, grain_specs) if gs.cross_section == "beads")
     if n_beads:
         # a bead grain lying on a wall makes a contact per sphere: MuJoCo's default arena (16 MB
@@ -421,4 +430,5 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
         grain_geoms=np.flatnonzero(np.isin(geom_body, grain_ids)),
         target_geoms=np.flatnonzero(np.isin(geom_body, target_ids.ravel())),
         lid_mocap=int(model.body_mocapid[lid_body]) if lid_body >= 0 else -1,
+        wall_thickness=wall,
     )

@@ -6,8 +6,8 @@
 
 Settled piles are cached in memory (LRU) and, when ``cache_dir`` is given (or
 ``TANGLE_GYM_CACHE`` is set), on disk as ``.npz`` files whose names are the
-cache key: a hash of the package version, every physical constant and
-(seed, target type, target count).  Compiled pick scenes are cached in memory
+cache key: a hash of the physics version, the MuJoCo version, every physical constant
+and (seed, target type, target count).  Compiled pick scenes are cached in memory
 by (targets, grains).
 """
 from __future__ import annotations
@@ -17,10 +17,11 @@ import os
 from collections import OrderedDict
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from .config import WorldConfig, default_config
-from .health import HealthReport, PhaseHealth
+from .health import HealthMonitor, HealthReport, PhaseHealth
 from .protocol import Pile, PickParams, PickResult, make_pile, pick, pick_scene
 from .scene import Scene, build_scene
 
@@ -94,7 +95,12 @@ class World:
             z = np.load(path)
             n, seed, top, height, sim, wall = z["meta"]
             if "health" in z:  # the pile's own per-phase report
-                health = HealthReport([PhaseHealth(**ph) for ph in json.loads(str(z["health"]))])
+                phases = json.loads(str(z["health"]))
+                health = HealthReport([PhaseHealth(**ph) for ph in phases])
+                if phases and any("targets_in_wall" not in ph for ph in phases):
+                    # written before strands were checked for the wall (session 14): judge the
+                    # pile's final state, i.e. the end of its last phase, now
+                    health.phases[-1].targets_in_wall = self._targets_in_wall(int(n), str(z["target_type"]), z["qpos"])
             elif bool(z["health_ok"]):  # files written before the report was stored
                 health = HealthReport([PhaseHealth("cached-pile")])
             else:
@@ -103,6 +109,13 @@ class World:
                         float(sim), float(wall), key)
         except Exception:  # a corrupt cache file is regenerated, never trusted
             return None
+
+    def _targets_in_wall(self, n_targets: int, target_type: str, qpos: np.ndarray) -> int:
+        scene = build_scene(self.cfg, (), n_targets, target_type)
+        data = mujoco.MjData(scene.model)
+        data.qpos[: qpos.size] = qpos
+        mujoco.mj_kinematics(scene.model, data)
+        return HealthMonitor(scene).targets_in_wall(data)
 
     # ------------------------------------------------------------------ picks
     def scene(self, pile: Pile, params: PickParams) -> Scene:
