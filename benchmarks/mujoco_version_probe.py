@@ -11,7 +11,7 @@ prints the installed version; nothing here is a pass/fail test):
 2. **Piles**: the health of settled piles (pour, shake, settle) of each target type, and the
    deepest contact of each phase as a fraction of the two geoms' combined half-thicknesses
    (the monitor's ``max_penetration_ratio``; the alarm is ``HealthConfig.max_penetration_ratio``)
-   with the kinds of geoms that reached it.
+   with the kinds of geoms that reached it (``benchmarks/pile_health.py``).
 
 Usage (the second MuJoCo in a venv of its own, this checkout installed there with --no-deps)::
 
@@ -20,10 +20,14 @@ Usage (the second MuJoCo in a venv of its own, this checkout installed there wit
 from __future__ import annotations
 
 import argparse
-import time
+import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from pile_health import pile_table  # noqa: E402
 
 #: the container wall's box half-sizes (m): 4 mm thick, one of the polygon's sides, 60 mm high,
 #: and the spike's radius and half-length (m), as in the default config
@@ -88,50 +92,6 @@ def _capsule_box_table(n: int):
           f"penetration ratio > 1): {over.sum()} contacts")
 
 
-def _pile_table(preset: str, n_targets: int, seeds: int):
-    from tangle_gym.world import World, default_config
-    from tangle_gym.world import health as H
-
-    worst = {}
-    sample = H.HealthMonitor.sample
-
-    def spy(self, data, steps=0):  # the monitor's own sample, and which pair was deepest
-        sample(self, data, steps)
-        if data.ncon:
-            c, n, h = data.contact, data.ncon, self.half_thickness
-            r = -c.dist[:n] / (h[c.geom1[:n]] + h[c.geom2[:n]])
-            i = int(np.argmax(r))
-            if r[i] > worst.get(self._phase.phase, (0.0,))[0]:
-                worst[self._phase.phase] = (float(r[i]), int(c.geom1[i]), int(c.geom2[i]))
-
-    H.HealthMonitor.sample = spy
-    try:
-        world = World(default_config(preset))
-        print(f"\n2. piles: preset {preset}, {n_targets} targets, seeds 0 to {seeds - 1} "
-              f"(alarm at ratio {world.cfg.health.max_penetration_ratio})")
-        print("| target type | seed | healthy | problems | settle s | deepest ratio per phase (pair) |")
-        print("| --- | ---: | --- | --- | ---: | --- |")
-        for tt in ("spiky", "non-spiky"):
-            m = world.build(n_targets=n_targets, target_type=tt).model
-            spike_geoms = np.isclose(m.geom_size[:, 1], world.cfg.targets.spike_length / 2)
-
-            def kind(g):
-                if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-                    return "wall"
-                return "spike" if spike_geoms[g] and tt == "spiky" else "stem"
-
-            for seed in range(seeds):
-                worst.clear()
-                t = time.perf_counter()
-                pile = world.pile(seed, tt, n_targets)
-                wall_s = time.perf_counter() - t
-                phases = ", ".join(f"{ph} {r:.2f} ({kind(a)}-{kind(b)})" for ph, (r, a, b) in worst.items())
-                print(f"| {tt} | {seed} | {pile.health.ok} | {'; '.join(pile.health.problems) or '-'} | {wall_s:.1f} | {phases} |",
-                      flush=True)
-    finally:
-        H.HealthMonitor.sample = sample
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="fast")
@@ -143,7 +103,8 @@ def main(argv=None):
     if a.poses:
         _capsule_box_table(a.poses)
     if a.seeds:
-        _pile_table(a.preset, a.targets, a.seeds)
+        print("\n2. piles")
+        pile_table([a.preset], [a.targets], a.seeds, ["spiky", "non-spiky"])
 
 
 if __name__ == "__main__":

@@ -366,3 +366,21 @@ def test_mujoco_version_probe_exact_distance_and_shallow_contacts():
     assert shallow.sum() > 20
     assert np.abs(reported[shallow] - exact[shallow]).max() < 2e-5
     assert np.isnan(reported[exact > 1e-4]).all()  # no contact reported at a clear gap
+
+
+def test_pile_health_prints_a_row_a_pile_with_the_threaded_strands_per_phase(capsys):
+    from pile_health import main
+
+    main(["--presets", "fast", "fast:container.strand_wall_thickness=0.004", "--targets", "3", "--seeds", "2",
+          "--target-types", "non-spiky"])
+    out = capsys.readouterr().out
+    rows = [ln.split("|")[1:-1] for ln in out.splitlines() if ln.startswith("| fast") and "non-spiky |" in ln]
+    piles = [r for r in rows if len(r) == 8]
+    assert [(r[0].strip(), r[2].strip()) for r in piles] == [("fast", "0"), ("fast", "1"),
+                                                            ("fast:container.strand_wall_thickness=0.004", "0"),
+                                                            ("fast:container.strand_wall_thickness=0.004", "1")]
+    for r in piles:
+        assert r[3].strip() in ("True", "False") and len(r[5].split("/")) == 3  # pour, shake, settle
+        assert all(p.split()[0] in ("pour", "shake", "settle") for p in r[7].split(", "))
+    summary = [r for r in rows if len(r) == 5]
+    assert [r[2].strip() for r in summary] == ["2", "2"]
