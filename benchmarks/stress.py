@@ -3,7 +3,7 @@
 Run: python benchmarks/stress.py [--presets fast default reference] [--cases all] [--seed 0]
 
 Prints, per (case, preset): MuJoCo warnings, NaN, speed blow-ups, escaped / below-floor /
-in-wall bodies, the largest penetration (mm, and as a fraction of the two geoms'
+in-wall grains, strands threaded through the wall (``thread``), the largest penetration (mm, and as a fraction of the two geoms'
 half-thicknesses: 1 means the centre lines meet and bodies can tunnel), the picked count
 and the wall time of the pick, so a user can see where a preset stops being safe.  The
 `max counts` case (200 targets, 200 grains) takes minutes at `fast` and far longer at
@@ -28,7 +28,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     cases = HARD_CASES if a.cases == ["all"] else [c for c in HARD_CASES if c.name in a.cases]
     print(f"command: python benchmarks/stress.py {shlex.join(sys.argv[1:] if argv is None else argv)}")
-    print(f"{'case':>17} {'preset':>9} {'warn':>5} {'nan':>4} {'blowup':>6} {'escaped':>7} {'below':>5} {'inwall':>6} "
+    print(f"{'case':>17} {'preset':>9} {'warn':>5} {'nan':>4} {'blowup':>6} {'escaped':>7} {'below':>5} {'inwall':>6} {'thread':>6} "
           f"{'pen mm':>6} {'pen/h':>6} {'picked':>7} {'pick s':>7} {'healthy':>7}")
     for case in cases:
         for preset in a.presets:
@@ -39,6 +39,7 @@ def main(argv=None):
             print(f"{case.name:>17} {preset:>9} {warn:>5} {int(any(p.nan for p in ph)):>4} "
                   f"{int(any(p.speed_blowup for p in ph)):>6} {max(p.escaped for p in ph):>7} "
                   f"{max(p.below_floor for p in ph):>5} {max(p.grains_in_wall for p in ph):>6} "
+                  f"{max(p.targets_in_wall for p in ph):>6} "
                   f"{1000 * max(p.max_penetration for p in ph):>6.2f} {max(p.max_penetration_ratio for p in ph):>6.2f} "
                   f"{r.n_picked:>3}/{pile.n_targets:<3} {r.wall_time:>7.1f} {str(pile.health.ok and r.health.ok):>7}",
                   flush=True)
