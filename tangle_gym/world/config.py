@@ -380,7 +380,7 @@ PICK_PHYSICS = "0.3.0"
 
 #: The MuJoCo every cached pile and result row so far was simulated with.  Another MuJoCo
 #: simulates the same config otherwise (4.1.0 picked other counts of the same seeds and flagged
-#: type-4 picks unhealthy), so its version enters both keys: a cache or a row of one version is
+#: spiky fast pours, docs/performance.md), so its version enters both keys: a cache or a row of one version is
 #: never reused by another.  At this version it is left out, so that the recorded keys stand.
 RECORDED_MUJOCO = "4.0.1"
 
