@@ -487,6 +487,7 @@ def test_hard_cases_stay_sane(case):
     for p in pile.health.phases + r.health.phases:
         assert not p.nan and not p.warnings, (case.name, p)
         assert p.escaped == 0 and p.below_floor == 0 and p.grains_in_wall == 0, (case.name, p)
+        assert p.targets_in_wall == 0, (case.name, p)  # no strand threaded through the wall
         assert not p.speed_blowup, (case.name, p)
     # penetration near the tunnelling point is reported (benchmarks/stress.py, and as unhealthy in the
     # result), not asserted: the strongest magnet squeezes grains to it at fast (1.00 of the
