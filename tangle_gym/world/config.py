@@ -131,9 +131,9 @@ class ContainerConfig:
     #: m, the staves' thickness in scenes with targets (piles, picks; None: ``wall_thickness``).
     #: Thin stems pressed by the pile sink into the wall (soft contacts) and, past its mid-plane,
     #: are pushed out of the far side: the strand threads through it and stays (the health
-    #: report's ``targets_in_wall``).  With 4 mm walls that left 10 of 16 spiky ``fast`` piles
-    #: (N_t = 20, 30, 50) threaded, ``default`` 1 of 16, ``reference`` 0 of 4; with 8 mm at
-    #: ``fast`` 0 of 16 (docs/performance.md, session 14).  The inside is unchanged; granular
+    #: report's ``targets_in_wall``).  With 4 mm walls that left 11 of 18 spiky ``fast`` piles
+    #: (N_t = 20, 30, 50) threaded, ``default`` 1 of 18, ``reference`` 0 of 4; with 8 mm at
+    #: ``fast`` 0 of 18 (docs/performance.md, session 14).  The inside is unchanged; granular
     #: runs (no targets) keep ``wall_thickness``, and so do their keys
     strand_wall_thickness: float | None = None
     n_staves: int = 24
@@ -426,13 +426,16 @@ class WorldConfig:
         ``parts``): the key of picks and of their result rows."""
         return self._digest(PICK_PHYSICS, self.to_dict(), parts)
 
-    def settle_key(self, *parts, _pile: bool = False) -> str:
+    def settle_key(self, *parts) -> str:
         """Stable hash of what a granular experiment depends on (and ``parts``): every constant
         but the pick-only ones of ``_NOT_IN_SETTLE`` and the pile-only ones of ``_PILE_ONLY``,
         the settle physics and the MuJoCo version."""
+        return self._settle_digest(parts, {**_NOT_IN_SETTLE, **_PILE_ONLY})
+
+    def _settle_digest(self, parts, pinned: dict) -> str:
         d = self.to_dict()
-        for (sub, name), pinned in _NOT_IN_SETTLE.items() | (() if _pile else _PILE_ONLY.items()):
-            d[sub][name] = pinned
+        for (sub, name), value in pinned.items():
+            d[sub][name] = value
         return self._digest(SETTLE_PHYSICS, d, parts)
 
     @staticmethod
@@ -448,7 +451,7 @@ class WorldConfig:
     def pile_key(self, n_targets: int, target_type: str, seed: int) -> str:
         """The cache key of the settled pile (seed, target type, count) of this physics: the
         settle key's constants and the pile-only ones."""
-        return self.settle_key("pile", n_targets, target_type, seed, _pile=True)
+        return self._settle_digest(("pile", n_targets, target_type, seed), _NOT_IN_SETTLE)
 
 
 def _reference() -> WorldConfig:
@@ -470,7 +473,7 @@ def _fast() -> WorldConfig:
     return WorldConfig(
         preset="fast",
         solver=SolverConfig(timestep=0.001, iterations=6),
-        # 8 mm staves around the piles: at 4 mm 10 of 16 spiky piles threaded a strand through the
+        # 8 mm staves around the piles: at 4 mm 11 of 18 spiky piles threaded a strand through the
         # wall (session 14); the granular runs at fast keep 4 mm (and their rows)
         container=ContainerConfig(strand_wall_thickness=0.008),
         targets=TargetConfig(n_links=8),

@@ -395,10 +395,10 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
     gb = [_add_grain(spec, cfg, i, gs) for i, gs in enumerate(grain_specs)]
     if magnet:
         _add_magnet(spec, cfg)
-    wall = cfg.container.wall(n_targets > 0)
     if container is None:
+        wall = cfg.container.wall(n_targets > 0)
         _add_container(spec, cfg, wall)
-    else:
+    else:  # a custom container (the hourglass) builds its staves at ``wall_thickness``
         container(spec, cfg)
         wall = cfg.container.wall_thickness
     n_beads = sum(len(body.geoms) for (body, _), gs in zip(gb, grain_specs) if gs.cross_section == "beads")
