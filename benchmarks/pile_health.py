@@ -1,6 +1,6 @@
 """The health of settled piles, one row a pile: what the report flags, strands threaded through
-the container wall (per phase), and each phase's deepest contact with the kinds of geoms that
-reached it.
+the container wall (per phase), and each phase's deepest contact with the two geoms that
+reached it (the report's ``PhaseHealth.deepest_pair``).
 
 Usage::
 
@@ -9,8 +9,8 @@ Usage::
 
 ``--presets`` takes ``bench_world.py``'s variants (``preset:section.field=value``).  With
 ``--cache-dir`` piles are read from (and written to) that cache; a pile file written before
-the strands' wall check is judged on load (:meth:`tangle_gym.world.World.pile`), but its
-per-phase deepest contacts are then unknown (``-``).
+the strands' wall check is judged on load (:meth:`tangle_gym.world.World.pile`); one written
+before the report named the deepest pair (session 15) shows ``-`` for it.
 """
 from __future__ import annotations
 
@@ -20,64 +20,38 @@ import time
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
 
 from tangle_gym.world import World  # noqa: E402
-from tangle_gym.world import health as H  # noqa: E402
 
 
 def pile_table(presets, targets, seeds: int, target_types, cache_dir=None) -> list:
     """Print one markdown row a pile and return the rows as dicts."""
-    worst = {}
-    sample = H.HealthMonitor.sample
-
-    def spy(self, data, steps=0):  # the monitor's own sample, and which pair was deepest
-        sample(self, data, steps)
-        if data.ncon:
-            c, n, h = data.contact, data.ncon, self.half_thickness
-            r = -c.dist[:n] / (h[c.geom1[:n]] + h[c.geom2[:n]])
-            i = int(np.argmax(r))
-            if r[i] > worst.get(self._phase.phase, (0.0,))[0]:
-                worst[self._phase.phase] = (float(r[i]), int(c.geom1[i]), int(c.geom2[i]))
-
     rows = []
-    H.HealthMonitor.sample = spy
-    try:
-        print(f"MuJoCo {mujoco.__version__}")
-        print("| preset | targets | seed | healthy | problems | threaded strands (per phase) | settle s | deepest ratio per phase (pair) |")
-        print("| --- | --- | ---: | --- | --- | --- | ---: | --- |")
-        for label in presets:
-            world = World(preset_config(label), cache_dir=cache_dir)
-            cfg = world.cfg
-            for nt in targets:
-                for tt in target_types:
-                    m = world.build(n_targets=nt, target_type=tt).model
-                    spike = np.isclose(m.geom_size[:, 1], cfg.targets.spike_length / 2) & (tt == "spiky")
-
-                    def kind(g):
-                        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-                            return "wall"
-                        if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_CAPSULE:
-                            return "floor"  # the container's floor disk, the ground plane
-                        return "spike" if spike[g] else "stem"
-
-                    for seed in range(seeds):
-                        worst.clear()
-                        t = time.perf_counter()
-                        pile = world.pile(seed, tt, nt)
-                        wall_s = time.perf_counter() - t
-                        ph = pile.health.phases
-                        deep = ", ".join(f"{p} {r:.2f} ({kind(a)}-{kind(b)})" for p, (r, a, b) in worst.items()) or "-"
-                        threaded = " / ".join(str(p.targets_in_wall) for p in ph)
-                        print(f"| {label} | {nt} {tt} | {seed} | {pile.health.ok} | {'; '.join(pile.health.problems) or '-'} "
-                              f"| {threaded} | {wall_s:.1f} | {deep} |", flush=True)
-                        rows.append(dict(preset=label, n_targets=nt, target_type=tt, seed=seed, ok=pile.health.ok,
-                                         threaded=[p.targets_in_wall for p in ph], worst=dict(worst)))
-    finally:
-        H.HealthMonitor.sample = sample
+    print(f"MuJoCo {mujoco.__version__}")
+    print("| preset | targets | seed | healthy | problems | threaded strands (per phase) | settle s | deepest ratio per phase (pair) |")
+    print("| --- | --- | ---: | --- | --- | --- | ---: | --- |")
+    for label in presets:
+        world = World(preset_config(label), cache_dir=cache_dir)
+        for nt in targets:
+            for tt in target_types:
+                for seed in range(seeds):
+                    t = time.perf_counter()
+                    pile = world.pile(seed, tt, nt)
+                    wall_s = time.perf_counter() - t
+                    ph = pile.health.phases
+                    # the report names each phase's deepest pair (PhaseHealth.deepest_pair); a pile
+                    # file written before it did has none
+                    deep = ", ".join(f"{p.phase} {p.max_penetration_ratio:.2f} ({p.deepest_pair})"
+                                     for p in ph if p.deepest_pair) or "-"
+                    threaded = " / ".join(str(p.targets_in_wall) for p in ph)
+                    print(f"| {label} | {nt} {tt} | {seed} | {pile.health.ok} | {'; '.join(pile.health.problems) or '-'} "
+                          f"| {threaded} | {wall_s:.1f} | {deep} |", flush=True)
+                    rows.append(dict(preset=label, n_targets=nt, target_type=tt, seed=seed, ok=pile.health.ok,
+                                     threaded=[p.targets_in_wall for p in ph],
+                                     worst={p.phase: (p.max_penetration_ratio, p.deepest_pair) for p in ph}))
     return rows
 
 

@@ -1,4 +1,5 @@
 import dataclasses
+import re
 
 import mujoco
 import numpy as np
@@ -329,23 +330,28 @@ def test_a_strand_threaded_through_the_wall_is_flagged_one_pressed_into_it_or_dr
 
     def judge(tip_r, z):
         """Strand 0 sloping down along +x (60 mm across, 80 mm up) to its tip at radius ``tip_r``
-        and height ``z``; strand 1 the same, mirrored, with its tip 30 mm from the centre."""
+        and height ``z``; strand 1 the same, mirrored, with its tip 30 mm from the centre and 10 mm
+        aside (clear of strand 0)."""
         slope = Rotation.from_euler("y", np.arctan2(0.08, 0.06))  # x turned down by 53 degrees
         u = slope.apply([1.0, 0.0, 0.0])
-        tips = np.array([[tip_r, 0.0, z], [-0.03, 0.0, 0.01]])
+        tips = np.array([[tip_r, 0.0, z], [-0.03, 0.01, 0.01]])
         dirs = np.array([u, u * [-1, 1, 1]])
         orient = [Rotation.from_matrix(np.stack([np.stack([v, [0, 1, 0], np.cross(v, [0, 1, 0])], 1) for v in dirs]))]
         orient *= tc.n_links
         starts = [tips - (tc.length - j * tc.link_length) * dirs for j in range(tc.n_links)]
         d.qpos[: sc.n_target_qpos] = _chain_qpos(sc, orient, starts)
-        mujoco.mj_kinematics(sc.model, d)
+        mujoco.mj_forward(sc.model, d)  # poses and contacts
         tip = d.xpos[sc.target_bodies[:, -1]] + tc.link_length * d.xmat[sc.target_bodies[:, -1]][:, [0, 3, 6]]
         assert np.allclose(tip, tips, atol=1e-9)  # the tips where they were put
         mon.begin(d, "wall")
-        return mon.end(d).targets_in_wall
+        judge.phase = mon.end(d)
+        return judge.phase.targets_in_wall
 
     assert judge(r_in - 0.005, 0.02) == 0  # both inside
+    assert judge.phase.deepest_pair == ""  # nothing penetrates
     assert judge(r_in + 0.0015, 0.02) == 0  # tip 2 mm deep in the inner face: short of the mid-plane
+    # the report names the deepest contact: strand 0's tip link (its stem or a spike) in a stave
+    assert re.fullmatch(rf"t0_{tc.n_links - 1} (stem|spike) / stave\d+", judge.phase.deepest_pair), judge.phase
     assert judge(r_in + t + 0.01, 0.02) == 1  # threaded through the wall
     assert judge(r_in + t / 2 + 0.001, 0.02) == 1  # past the mid-plane: pushed out of the far side
     assert judge(r_in + t + 0.01, rim + tc.thickness) == 0  # draped over the rim
@@ -401,7 +407,12 @@ def test_health_monitor_flags_bad_states():
     d.qpos[a:a + 3] = [CFG.container.diameter / 2 + 0.001, 0, 0.01]  # inside the wall ring
     mujoco.mj_forward(sc.model, d)
     mon.begin(d, "wall")
-    assert mon.end(d).grains_in_wall == 1
+    h = mon.end(d)
+    assert h.grains_in_wall == 1
+    assert re.fullmatch(r"g0 / stave\d+", h.deepest_pair), h  # the deepest contact is named
+    # and the problems say which pair went too deep
+    deep = PhaseHealth("lift", max_penetration_ratio=1.234, deepest_pair=h.deepest_pair, penetration_exceeded=True)
+    assert HealthReport([deep]).problems == [f"lift: penetration_exceeded (1.23: {h.deepest_pair})"]
     d.qpos[a] = np.nan
     mon.begin(d, "nan")
     assert mon.end(d).nan

@@ -42,6 +42,10 @@ class PhaseHealth:
     targets_in_wall: int = 0
     max_penetration: float = 0.0
     max_penetration_ratio: float = 0.0
+    #: the two geoms of the contact that set ``max_penetration_ratio``, named by body and part:
+    #: ``t<strand>_<link> stem`` / ``spike``, ``g<grain>``, ``stave<k>``, ``container_floor``,
+    #: ``floor``, ``magnet_disk`` (empty when no contact penetrated)
+    deepest_pair: str = ""
     penetration_exceeded: bool = False
 
     @property
@@ -73,7 +77,9 @@ class HealthReport:
             if p.ok:
                 continue
             bits = [f"{k} x{v}" for k, v in p.warnings.items()]
-            bits += [n for n in ("nan", "speed_blowup", "penetration_exceeded") if getattr(p, n)]
+            bits += [n for n in ("nan", "speed_blowup") if getattr(p, n)]
+            if p.penetration_exceeded:
+                bits.append(f"penetration_exceeded ({p.max_penetration_ratio:.2f}: {p.deepest_pair or '?'})")
             bits += [f"{n}={getattr(p, n)}" for n in ("escaped", "below_floor", "grains_in_wall", "targets_in_wall") if getattr(p, n)]
             out.append(f"{p.phase}: " + ", ".join(bits))
         return out
@@ -110,6 +116,7 @@ class HealthMonitor:
             sel = gt == t
             half[sel] = h[sel]
         self.half_thickness = half
+        self._target_geoms = set(np.asarray(scene.target_geoms).tolist())
         # points along every grain's centre line (body frame, at most a thickness apart) for the wall
         # check: a grain's centre of mass is no test, a hooked U or zigzag hanging over the rim has
         # its centre in the wall ring, below the rim, with every segment outside the wall (seen)
@@ -130,9 +137,23 @@ class HealthMonitor:
         self._stem_s = np.linspace(0.0, tc.link_length, n)
         self._phase = None
         self._warn0 = None
+        self._deepest = None  # (geom1, geom2) of the phase's deepest contact so far
+
+    def geom_label(self, g: int) -> str:
+        """Who geom ``g`` belongs to: ``t3_5 stem`` (strand 3, link 5), ``t3_5 spike``, ``g7``
+        (grain 7), or the geom's own name (``stave4``, ``container_floor``, ``floor``, ...)."""
+        m = self.scene.model
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+        if name:
+            return name
+        body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or f"body{m.geom_bodyid[g]}"
+        if g in self._target_geoms:  # a link's first geom is its stem, the others its spikes
+            return f"{body} {'stem' if g == m.body_geomadr[m.geom_bodyid[g]] else 'spike'}"
+        return body
 
     def begin(self, data, phase: str):
         self._phase = PhaseHealth(phase)
+        self._deepest = None
         self._warn0 = np.array([data.warning[i].number for i in range(len(_WARNING_NAMES))])
 
     def sample(self, data, steps: int = 0):
@@ -152,9 +173,12 @@ class HealthMonitor:
             pen = float(-d.min())
             if np.isfinite(pen):
                 p.max_penetration = max(p.max_penetration, pen)
-                h = self.half_thickness
-                ratio = float((-d / (h[c.geom1[: data.ncon]] + h[c.geom2[: data.ncon]])).max())
-                p.max_penetration_ratio = max(p.max_penetration_ratio, ratio)
+                h, g1, g2 = self.half_thickness, c.geom1[: data.ncon], c.geom2[: data.ncon]
+                r = -d / (h[g1] + h[g2])
+                i = int(np.argmax(r))
+                if r[i] > p.max_penetration_ratio:
+                    p.max_penetration_ratio = float(r[i])
+                    self._deepest = (int(g1[i]), int(g2[i]))
 
     def end(self, data) -> PhaseHealth:
         p = self._phase
@@ -183,6 +207,8 @@ class HealthMonitor:
             inside = (r > self.r_in + h) & (r < self.r_in + t - h) & (x[:, 2] < self.wall_h - h)
             p.grains_in_wall = int(np.unique(self._line_grain[inside]).size)
         p.targets_in_wall = self.targets_in_wall(data)
+        if self._deepest is not None:
+            p.deepest_pair = " / ".join(self.geom_label(g) for g in self._deepest)
         self._phase = None
         return p
 
