@@ -24,7 +24,11 @@ resumes where it stopped; the CSV is the raw data behind docs/performance.md):
 
       Mean picking ratio of each preset over the same episodes (episode e uses pile seed
       e % piles and pick seed e), with a 95 % confidence interval (t distribution), and the
-      difference to `reference` with its 95 % interval (Welch).
+      difference to `reference` with its 95 % interval (Welch).  With a pile cache
+      (``--cache-dir`` or ``$TANGLE_GYM_CACHE``) it also judges every cached pile of the plan
+      again (a pile file written before a health check existed is judged on load) and prints
+      the table again without the unhealthy picks and the picks on piles flagged now: a row's
+      ``healthy`` is its pile's and pick's health when the row was written.
 
   Both take ``--report-only``: run nothing and print the table of the planned episodes already
   in ``--out`` (saying how many are missing).
@@ -205,7 +209,30 @@ def accuracy(args):
     print(f"\ncommand: python benchmarks/bench_world.py {' '.join(sys.argv[1:])}")
     print(f"N_t={args.nt}, N_g={args.ng}, grain type {args.grain_type}, {args.target_type}; episode e: pile seed "
           f"e % {args.piles}, pick seed e")
-    by = {p: np.array([float(r["picking_ratio"]) for r in rows if r["preset"] == p]) for p in args.presets
+    _accuracy_table(rows, args.presets)
+    if World(cache_dir=args.cache_dir).cache_dir is None:  # neither --cache-dir nor $TANGLE_GYM_CACHE
+        return
+    # A row's ``healthy`` is its pile's and pick's health when it was written; a pile written
+    # before a check existed (strands through the wall: session 14) is judged again on load.
+    # Piles held by the cache are judged now; rows on a pile flagged now are left out below.
+    flagged = {}
+    for p in args.presets:
+        world = World(preset_config(p), cache_dir=args.cache_dir)
+        for seed in range(args.piles):
+            pile = world.cached_pile(seed, args.target_type, args.nt)
+            flagged[p, str(seed)] = None if pile is None else not pile.health.ok
+    unknown = sorted(f"{p} {s}" for (p, s), f in flagged.items() if f is None)
+    bad = sorted(f"{p} {s}" for (p, s), f in flagged.items() if f)
+    print(f"\npiles judged now from --cache-dir: flagged: {', '.join(bad) or 'none'}; "
+          f"not in the cache (not judged): {', '.join(unknown) or 'none'}")
+    kept = [r for r in rows if int(r["healthy"]) and not flagged.get((r["preset"], r["pile_seed"]))]
+    if len(kept) < len(rows):
+        print(f"healthy picks on piles healthy now ({len(kept)} of {len(rows)} rows):")
+        _accuracy_table(kept, args.presets)
+
+
+def _accuracy_table(rows, presets):
+    by = {p: np.array([float(r["picking_ratio"]) for r in rows if r["preset"] == p]) for p in presets
           if any(r["preset"] == p for r in rows)}
     wall = {p: statistics.median(float(r["pick_wall_s"]) for r in rows if r["preset"] == p) for p in by}
     print(f"{'preset':>9} {'n':>3} {'mean ratio':>10} {'95% CI':>8} {'diff to ref':>11} {'95% CI':>8} "
@@ -243,7 +270,8 @@ def main(argv=None):
     ac.add_argument("--target-type", default="non-spiky")
     ac.add_argument("--out", default="benchmarks/results/accuracy.csv")
     for p in (sp, ac):
-        p.add_argument("--cache-dir", default=None, help="on-disk pile cache (default: $TANGLE_GYM_CACHE or memory)")
+        p.add_argument("--cache-dir", default=None, help="on-disk pile cache (default: $TANGLE_GYM_CACHE or memory); "
+                       "accuracy also judges the cached piles now and reports the rows on healthy piles apart")
         p.add_argument("--report-only", action="store_true",
                        help="run nothing: report the planned episodes already in --out")
     args = ap.parse_args(argv)

@@ -5,6 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tangle_gym.world import World
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 
@@ -117,6 +119,36 @@ def test_bench_world_report_only_runs_nothing(tmp_path, capsys):
     with pytest.raises(SystemExit, match="nothing to report"):
         main(["speed", "--presets", "fast", "--sizes", "3,2", "--out", str(tmp_path / "none.csv"), "--report-only"])
     assert not (tmp_path / "none.csv").exists()
+
+
+def test_bench_world_accuracy_judges_the_cached_piles_now(tmp_path, capsys):
+    """With ``--cache-dir`` the accuracy report judges each cached pile again and reports the
+    healthy picks on piles healthy now apart: a row's ``healthy`` was its pile's health when it
+    was written (rows on a pile threaded through the wall read healthy before session 14)."""
+    import json
+
+    from bench_world import main
+
+    out, cache = tmp_path / "acc.csv", tmp_path / "cache"
+    args = ["accuracy", "--presets", "fast", "--nt", "3", "--ng", "2", "--piles", "2", "--episodes", "2",
+            "--out", str(out), "--cache-dir", str(cache)]
+    main(args)
+    text = capsys.readouterr().out
+    assert "flagged: none; not in the cache (not judged): none" in text and "piles healthy now" not in text
+    pile0 = World("fast", cache_dir=cache).cached_pile(0, "non-spiky", 3)
+    assert pile0 is not None and World("fast").cached_pile(0, "non-spiky", 3) is None  # no cache: nothing
+    path = cache / f"pile-{pile0.key}.npz"
+    with np.load(path) as z:
+        files = {k: z[k] for k in z.files}
+    phases = json.loads(str(files["health"]))
+    phases[-1]["targets_in_wall"] = 1  # as if the check had found a strand through the wall
+    files["health"] = np.array(json.dumps(phases))
+    np.savez(path, **files)
+    main(args + ["--report-only"])
+    text = capsys.readouterr().out
+    assert "flagged: fast 0;" in text and "healthy picks on piles healthy now (1 of 2 rows):" in text
+    tables = [ln.split()[:2] for ln in text.splitlines() if ln.split()[:1] == ["fast"]]
+    assert tables == [["fast", "2"], ["fast", "1"]]  # all rows, then those on healthy piles
 
 
 def test_grain_model_probe_parses_grain_models_and_runs_one(capsys, monkeypatch):

@@ -71,6 +71,12 @@ class World:
             self._piles.popitem(last=False)
         return pile
 
+    def cached_pile(self, seed: int, target_type: str, n_targets: int) -> Pile | None:
+        """The pile for (seed, target type, count) if a cache holds it, else None (never simulates).
+        A file written before a health check existed is judged on load, as by :meth:`pile`."""
+        key = self.cfg.pile_key(n_targets, target_type, seed)
+        return self._piles.get(key) or self._load(key)
+
     def _path(self, key: str) -> Path | None:
         return self.cache_dir / f"pile-{key}.npz" if self.cache_dir else None
 
