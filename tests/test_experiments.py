@@ -247,6 +247,40 @@ def test_picking_grid_quick_local_resumes(tmp_path):
     assert (out / "picking_grid.png").stat().st_size > 1000
 
 
+def test_picking_grid_judges_its_piles_again_from_the_cache(tmp_path, capsys, monkeypatch):
+    """With a pile cache the report judges the rows' piles as the cache holds them now: the rows
+    on a pile flagged since they were written (e.g. a strand found threaded through the wall)
+    are named and left out of the trends printed after the table; without a cache, nothing."""
+    import json
+
+    from tangle_gym.experiments import picking_grid
+    from tangle_gym.world import World
+
+    monkeypatch.delenv("TANGLE_GYM_CACHE", raising=False)
+    out, cache = tmp_path / "grid", tmp_path / "cache"
+    args = GRID[:2] + ["2"] + GRID[3:-1] + ["--out", str(out)]  # types 0 and 4, N_g = 5, piles 0 and 1
+    assert picking_grid.main(args + ["--cache-dir", str(cache)]) == 0
+    text = capsys.readouterr().out
+    assert "piles judged now from the cache (2 piles, 0 not in the cache" in text and "flagged:" not in text
+    rows = list(csv.DictReader(open(out / "picking_grid.csv")))
+    assert picking_grid.report_judged(rows, "fast") is None and capsys.readouterr().out == ""  # no cache
+    pile = World("fast", cache_dir=cache).cached_pile(1, "spiky", 6)
+    path = cache / f"pile-{pile.key}.npz"
+    with np.load(path) as z:
+        files = {k: z[k] for k in z.files}
+    phases = json.loads(str(files["health"]))
+    phases[-1]["targets_in_wall"] = 1
+    files["health"] = np.array(json.dumps(phases))
+    np.savez(path, **files)
+    assert picking_grid.main(args + ["--cache-dir", str(cache), "--report-only"]) == 0
+    text = capsys.readouterr().out
+    on_1 = [r for r in rows if r["seed"] == "1"]
+    assert f"flagged: spiky, N_t = 6, seed 1: 2 rows, {sum(int(r['healthy']) for r in on_1)} of them" in text
+    kept = [r for r in rows if r["seed"] == "0" and int(r["healthy"])]
+    assert f"trends over the {len(kept)} healthy rows on piles healthy now (of 4):" in text
+    assert picking_grid.judge_piles(rows, "fast", tmp_path / "empty") == (set(), {("spiky", 6, 0), ("spiky", 6, 1)})
+
+
 def test_report_only_runs_nothing_and_merges_slices(tmp_path, capsys):
     """``--report-only`` reports the finished replicas of a plan and never runs the missing ones;
     ``--merge`` reports slices run into other folders with them (rows of other plans left out)."""

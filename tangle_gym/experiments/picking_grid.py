@@ -20,7 +20,9 @@ differences with their 95 % intervals, overall, per target type and per (N_t, N_
 ``--quick``: types 0, 2, 4, N_t in {10, 20}, N_g in {10, 20}, 2 replicas.  Prints the mean and
 std of Pick/N_t per cell and the paper's trends (higher N_c and more grains pick more, more
 targets lower the ratio, spiky above non-spiky except at N_t = 50) as measured rank
-correlations; writes ``picking_grid.png`` shaped like Fig. 3B.
+correlations; writes ``picking_grid.png`` shaped like Fig. 3B.  With a pile cache (``--cache-dir``
+or ``$TANGLE_GYM_CACHE``) it also judges the rows' piles again as the cache holds them now and
+prints the trends without the unhealthy rows and the rows on piles flagged now.
 """
 from __future__ import annotations
 
@@ -113,6 +115,52 @@ def report(rows, out: Path):
     for k, v in t.items():
         print(f"  {k}: {v:+.3f}" if np.isfinite(v) else f"  {k}: n/a (the factor or the ratio does not vary here)")
     _plot(rows, out / "picking_grid.png")
+    return t
+
+
+def judge_piles(rows, preset: str, cache_dir=None):
+    """Judge the rows' settled piles again, as the cache holds them now (a pile file written
+    before a health check existed is judged on load: strands through the wall, session 14).
+
+    Returns ``(flagged, unknown)``: sets of ``(target_type, n_targets, seed)`` of the piles flagged
+    now and of those the cache does not hold (not judged; nothing is simulated), or None without
+    a cache (neither ``cache_dir`` nor ``$TANGLE_GYM_CACHE``).  A row's ``healthy`` is its pile's
+    and pick's health when the row was written."""
+    world = World(default_config(preset), cache_dir=cache_dir)
+    if world.cache_dir is None:
+        return None
+    flagged, unknown = set(), set()
+    for tt, nt, seed in sorted({(r["target_type"], int(r["n_targets"]), int(r["seed"])) for r in rows}):
+        pile = world.cached_pile(seed, tt, nt)
+        if pile is None:
+            unknown.add((tt, nt, seed))
+        elif not pile.health.ok:
+            flagged.add((tt, nt, seed))
+    return flagged, unknown
+
+
+def report_judged(rows, preset: str, cache_dir=None):
+    """Print the piles flagged now (:func:`judge_piles`) and the trends over the healthy rows on
+    piles healthy now; returns those trends (None without a cache)."""
+    judged = judge_piles(rows, preset, cache_dir)
+    if judged is None:
+        return None
+    flagged, unknown = judged
+
+    def pile(r):
+        return r["target_type"], int(r["n_targets"]), int(r["seed"])
+
+    print(f"\npiles judged now from the cache ({len({pile(r) for r in rows})} piles, {len(unknown)} not in the cache, "
+          f"not judged):")
+    for tt, nt, seed in sorted(flagged):
+        on = [r for r in rows if pile(r) == (tt, nt, seed)]
+        print(f"  flagged: {tt}, N_t = {nt}, seed {seed}: {len(on)} rows, {sum(int(r['healthy']) for r in on)} of them "
+              f"written as healthy")
+    kept = [r for r in rows if int(r["healthy"]) and pile(r) not in flagged]
+    print(f"trends over the {len(kept)} healthy rows on piles healthy now (of {len(rows)}):")
+    t = trends(kept)
+    for k, v in t.items():
+        print(f"  {k}: {v:+.3f}" if np.isfinite(v) else f"  {k}: n/a")
     return t
 
 
@@ -272,6 +320,7 @@ def main(argv=None) -> int:
     print(f"raw results: {sources(a, out / 'picking_grid.csv')} ({len(rows)} episodes, {sum(int(r['healthy']) for r in rows)} "
           f"healthy)")
     report(rows, out)
+    report_judged(rows, a.preset, a.cache_dir)
     if a.pair_with:
         report_pairs(rows, a.pair_with, a.pair_key)
     return 0
