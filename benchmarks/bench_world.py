@@ -210,22 +210,18 @@ def accuracy(args):
     print(f"N_t={args.nt}, N_g={args.ng}, grain type {args.grain_type}, {args.target_type}; episode e: pile seed "
           f"e % {args.piles}, pick seed e")
     _accuracy_table(rows, args.presets)
-    if World(cache_dir=args.cache_dir).cache_dir is None:  # neither --cache-dir nor $TANGLE_GYM_CACHE
-        return
     # A row's ``healthy`` is its pile's and pick's health when it was written; a pile written
     # before a check existed (strands through the wall: session 14) is judged again on load.
     # Piles held by the cache are judged now; rows on a pile flagged now are left out below.
-    flagged = {}
-    for p in args.presets:
-        world = World(preset_config(p), cache_dir=args.cache_dir)
-        for seed in range(args.piles):
-            pile = world.cached_pile(seed, args.target_type, args.nt)
-            flagged[p, str(seed)] = None if pile is None else not pile.health.ok
-    unknown = sorted(f"{p} {s}" for (p, s), f in flagged.items() if f is None)
-    bad = sorted(f"{p} {s}" for (p, s), f in flagged.items() if f)
-    print(f"\npiles judged now from --cache-dir: flagged: {', '.join(bad) or 'none'}; "
-          f"not in the cache (not judged): {', '.join(unknown) or 'none'}")
-    kept = [r for r in rows if int(r["healthy"]) and not flagged.get((r["preset"], r["pile_seed"]))]
+    piles = [(args.target_type, args.nt, seed) for seed in range(args.piles)]
+    judged = {p: World(preset_config(p), cache_dir=args.cache_dir).judge_cached(piles) for p in args.presets}
+    if judged[args.presets[0]] is None:  # neither --cache-dir nor $TANGLE_GYM_CACHE
+        return
+    flagged = {(p, str(s)) for p, (bad, _) in judged.items() for _, _, s in bad}
+    unknown = {(p, str(s)) for p, (_, missing) in judged.items() for _, _, s in missing}
+    print(f"\npiles judged now from --cache-dir: flagged: {', '.join(sorted(' '.join(x) for x in flagged)) or 'none'}; "
+          f"not in the cache (not judged): {', '.join(sorted(' '.join(x) for x in unknown)) or 'none'}")
+    kept = [r for r in rows if int(r["healthy"]) and (r["preset"], r["pile_seed"]) not in flagged]
     if len(kept) < len(rows):
         print(f"healthy picks on piles healthy now ({len(kept)} of {len(rows)} rows):")
         _accuracy_table(kept, args.presets)

@@ -126,17 +126,8 @@ def judge_piles(rows, preset: str, cache_dir=None):
     now and of those the cache does not hold (not judged; nothing is simulated), or None without
     a cache (neither ``cache_dir`` nor ``$TANGLE_GYM_CACHE``).  A row's ``healthy`` is its pile's
     and pick's health when the row was written."""
-    world = World(default_config(preset), cache_dir=cache_dir)
-    if world.cache_dir is None:
-        return None
-    flagged, unknown = set(), set()
-    for tt, nt, seed in sorted({(r["target_type"], int(r["n_targets"]), int(r["seed"])) for r in rows}):
-        pile = world.cached_pile(seed, tt, nt)
-        if pile is None:
-            unknown.add((tt, nt, seed))
-        elif not pile.health.ok:
-            flagged.add((tt, nt, seed))
-    return flagged, unknown
+    piles = {(r["target_type"], int(r["n_targets"]), int(r["seed"])) for r in rows}
+    return World(default_config(preset), cache_dir=cache_dir).judge_cached(sorted(piles))
 
 
 def report_judged(rows, preset: str, cache_dir=None):

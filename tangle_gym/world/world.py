@@ -77,6 +77,22 @@ class World:
         key = self.cfg.pile_key(n_targets, target_type, seed)
         return self._piles.get(key) or self._load(key)
 
+    def judge_cached(self, piles):
+        """Judge piles again as the on-disk cache holds them now (:meth:`cached_pile`; nothing is
+        simulated).  ``piles``: iterable of ``(target_type, n_targets, seed)``.  Returns
+        ``(flagged, unknown)``: the sets of those flagged now and of those the cache does not
+        hold, or None when this world has no disk cache."""
+        if self.cache_dir is None:
+            return None
+        flagged, unknown = set(), set()
+        for tt, nt, seed in piles:
+            pile = self.cached_pile(int(seed), tt, int(nt))
+            if pile is None:
+                unknown.add((tt, nt, seed))
+            elif not pile.health.ok:
+                flagged.add((tt, nt, seed))
+        return flagged, unknown
+
     def _path(self, key: str) -> Path | None:
         return self.cache_dir / f"pile-{key}.npz" if self.cache_dir else None
 
