@@ -588,7 +588,7 @@ def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_mod
     r_off = w_off.pick(pile, params, seed=4)
     pile_on = dataclasses.replace(pile, key=on.pile_key(12, "spiky", 0))
     scene = w_on.scene(pile_on, params)
-    contype = scene.model.geom_contype.copy()
+    contype, body_contype = scene.model.geom_contype.copy(), scene.model.body_contype.copy()
     r_on = w_on.pick(pile_on, params, seed=4)
     assert r_on.left_behind.sum() >= 3  # the test would pass vacuously if nothing froze
     assert not (r_on.left_behind & r_on.picked).any()
@@ -596,6 +596,7 @@ def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_mod
     np.testing.assert_array_equal(r_on.picked, r_off.picked)
     assert not r_off.left_behind.any()
     np.testing.assert_array_equal(scene.model.geom_contype, contype)
+    np.testing.assert_array_equal(scene.model.body_contype, body_contype)
     assert scene.model.opt.iterations == on.solver.iterations
     assert r_on.health.ok, r_on.health.problems
 
@@ -790,6 +791,7 @@ def test_waiting_grains_collide_with_nothing_stay_put_and_get_their_contacts_bac
     sc = build_scene(CFG, [GrainSpec(1)] * 3)
     m, d = sc.model, mujoco.MjData(sc.model)
     contype, conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+    body_contype = m.body_contype.copy()
     for i, z in enumerate((0.02, 0.04, 0.06)):  # one above the other, on the container's axis
         d.qpos[sc.grain_qadr[i] + 2] = z
     mujoco.mj_forward(m, d)
@@ -799,6 +801,7 @@ def test_waiting_grains_collide_with_nothing_stay_put_and_get_their_contacts_bac
     assert (m.geom_contype[geoms[0]] == contype[geoms[0]]).all()
     assert not m.geom_contype[np.concatenate(geoms[1:])].any()
     assert not m.geom_conaffinity[np.concatenate(geoms[1:])].any()
+    assert not m.body_contype[sc.grain_body[1:]].any() and m.body_contype[sc.grain_body[0]]  # broad phase too
     q_wait = d.qpos[np.r_[sc.grain_qadr[1]:sc.grain_qadr[1] + 7, sc.grain_qadr[2]:sc.grain_qadr[2] + 7]].copy()
     for _ in range(200):
         w.hold(d)
@@ -810,6 +813,7 @@ def test_waiting_grains_collide_with_nothing_stay_put_and_get_their_contacts_bac
     w.release([1])
     w.snapshot(d)
     assert (m.geom_contype[geoms[1]] == contype[geoms[1]]).all()
+    assert m.body_contype[sc.grain_body[1]] == body_contype[sc.grain_body[1]] and not m.body_contype[sc.grain_body[2]]
     for _ in range(400):
         w.hold(d)
         mujoco.mj_step(m, d)
@@ -820,3 +824,4 @@ def test_waiting_grains_collide_with_nothing_stay_put_and_get_their_contacts_bac
     w.restore()
     np.testing.assert_array_equal(m.geom_contype, contype)
     np.testing.assert_array_equal(m.geom_conaffinity, conaffinity)
+    np.testing.assert_array_equal(m.body_contype, body_contype)

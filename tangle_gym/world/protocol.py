@@ -438,8 +438,53 @@ def make_pile(cfg: WorldConfig, n_targets: int, target_type: str, seed: int) -> 
                 float(z.mean()), rep, sim, time.perf_counter() - t0, cfg.pile_key(n_targets, target_type, seed))
 
 
-# ----------------------------------------------------------------------------- left behind
-class _LeftBehind:
+# ----------------------------------------------------------------------------- held still
+class _HeldStill:
+    """Bodies taken out of play: their geoms and bodies collide with nothing (contype and
+    conaffinity 0, the bodies' too, so the broad phase drops their pairs), and :meth:`hold` keeps
+    their joints where the last snapshot found them, at rest.  The drop's and the pour's
+    waiting grains (:class:`_WaitingGrains`) and the lift's left-behind pile
+    (:class:`_LeftBehind`) are held with it.  :meth:`restore` gives the (cached, reused) model its
+    contacts back."""
+
+    def __init__(self, m):
+        self.m = m
+        self.contype, self.conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+        self.body_contype, self.body_conaffinity = m.body_contype.copy(), m.body_conaffinity.copy()
+        self.qidx = self.vidx = np.zeros(0, int)
+        self.q = np.zeros(0)
+
+    def _collide(self, bodies, on: bool):
+        """Switch the contacts of ``bodies`` (indices; all of each body's geoms) off or back on."""
+        m = self.m
+        bodies = np.asarray(bodies, int)
+        g = np.flatnonzero(np.isin(m.geom_bodyid, bodies))
+        m.geom_contype[g] = self.contype[g] if on else 0
+        m.geom_conaffinity[g] = self.conaffinity[g] if on else 0
+        m.body_contype[bodies] = self.body_contype[bodies] if on else 0
+        m.body_conaffinity[bodies] = self.body_conaffinity[bodies] if on else 0
+
+    def _snapshot(self, d, qidx, vidx):
+        """Hold the qpos entries ``qidx`` where they are now, and the dofs ``vidx`` at rest."""
+        self.qidx, self.vidx = qidx, vidx
+        self.q = d.qpos[qidx].copy()
+
+    def hold(self, d, t: float = 0.0):
+        """Put the held bodies back, at rest (call before every step; also ``control(d, t)``)."""
+        if self.qidx.size:
+            d.qpos[self.qidx] = self.q
+            d.qvel[self.vidx] = 0.0
+
+    def restore(self):
+        """Give the (cached, reused) model its contacts back."""
+        m = self.m
+        m.geom_contype[:] = self.contype
+        m.geom_conaffinity[:] = self.conaffinity
+        m.body_contype[:] = self.body_contype
+        m.body_conaffinity[:] = self.body_conaffinity
+
+
+class _LeftBehind(_HeldStill):
     """Takes out of the simulation, during the lift and the hold, what the lifted cluster has left
     behind for good (``ProtocolConfig.freeze_left_behind``).
 
@@ -448,8 +493,8 @@ class _LeftBehind:
     soon as all of it is more than ``margin`` below the cluster's lowest body centre and below
     anything else by as much, with a body of every frozen tree below the rim; ``margin`` is
     twice the largest body's reach plus 5 mm (no contact with the cluster is possible then).
-    Its geoms stop colliding (``contype = conaffinity = 0``) and its bodies are held where they
-    are (qpos and qvel reset every step).  The count cannot change unless a cluster body later
+    Its bodies stop colliding and are held where they are (:class:`_HeldStill`: qpos and qvel
+    reset every step).  The count cannot change unless a cluster body later
     slides down by more than ``margin`` (a frozen tree keeps a body below the rim, hence is not
     picked; a body that falls off the cluster passes through them and stays unpicked either
     way).  What does change: the pile left behind stops settling.  The
@@ -462,7 +507,8 @@ class _LeftBehind:
 
     def __init__(self, scene: Scene, ext: np.ndarray):
         m = scene.model
-        self.scene, self.m = scene, m
+        super().__init__(m)
+        self.scene = scene
         cfg = scene.cfg
         reach = max(cfg.targets.link_length / 2 + cfg.targets.spike_length + cfg.targets.thickness,
                     float(ext.max()) if ext.size else 0.0)
@@ -471,15 +517,7 @@ class _LeftBehind:
         self.trees = np.arange(m.ntree)
         self.dyn_bodies = np.flatnonzero(m.body_treeid >= 0)
         self.grain_trees = m.body_treeid[scene.grain_body]
-        self.geom_tree = m.body_treeid[m.geom_bodyid]
         self.frozen = np.zeros(m.ntree, bool)
-        self.contype = m.geom_contype.copy()
-        self.conaffinity = m.geom_conaffinity.copy()
-        self.body_contype = m.body_contype.copy()
-        self.body_conaffinity = m.body_conaffinity.copy()
-        self.qidx = np.zeros(0, int)
-        self.vidx = np.zeros(0, int)
-        self.q = np.zeros(0)
 
     def update(self, d, face_z: float):
         """Freeze what is left behind now (call every few steps, after a step)."""
@@ -511,76 +549,39 @@ class _LeftBehind:
     def _freeze(self, d, trees):
         m = self.m
         self.frozen[trees] = True
-        g = np.isin(self.geom_tree, trees)
-        m.geom_contype[g] = 0
-        m.geom_conaffinity[g] = 0
-        bodies = np.flatnonzero(np.isin(m.body_treeid, trees))
-        m.body_contype[bodies] = 0
-        m.body_conaffinity[bodies] = 0
+        self._collide(np.flatnonzero(np.isin(m.body_treeid, trees)), on=False)
         dofs = np.concatenate([m.tree_dofadr[t] + np.arange(m.tree_dofnum[t]) for t in trees])
         joints = np.unique(m.dof_jntid[dofs])
         qpos = np.concatenate([m.jnt_qposadr[j] + np.arange({0: 7, 1: 4, 2: 1, 3: 1}[int(m.jnt_type[j])])
                                for j in joints])
         d.qvel[dofs] = 0.0
-        self.vidx = np.concatenate([self.vidx, dofs])
-        self.qidx = np.concatenate([self.qidx, qpos])
-        self.q = d.qpos[self.qidx].copy()
-
-    def hold(self, d):
-        """Keep the frozen bodies where they were frozen (call before every step)."""
-        if self.qidx.size:
-            d.qpos[self.qidx] = self.q
-            d.qvel[self.vidx] = 0.0
-
-    def restore(self):
-        """Give the (cached, reused) model its contacts back."""
-        m = self.m
-        m.geom_contype[:] = self.contype
-        m.geom_conaffinity[:] = self.conaffinity
-        m.body_contype[:] = self.body_contype
-        m.body_conaffinity[:] = self.body_conaffinity
+        self._snapshot(d, np.concatenate([self.qidx, qpos]), np.concatenate([self.vidx, dofs]))
 
 
-class _WaitingGrains:
-    """Grains kept out of play until released: their geoms collide with nothing (contype and
-    conaffinity 0) and :meth:`hold` keeps them still where they were when :meth:`snapshot` last
-    ran.  The layered drop and the batched pour hold their unreleased grains with it; after a
-    release (:meth:`release`, then placing the released grains) call :meth:`snapshot` again, and
-    :meth:`restore` at the end gives the (cached, reused) model its contacts back."""
+class _WaitingGrains(_HeldStill):
+    """Grains kept out of play until released (:class:`_HeldStill`): :meth:`hold` keeps them
+    still where they were when :meth:`snapshot` last ran.  The layered drop and the batched pour
+    hold their unreleased grains with it; after a release (:meth:`release`, then placing the
+    released grains) call :meth:`snapshot` again, and :meth:`restore` at the end."""
 
     def __init__(self, scene: Scene, waiting):
-        m = self.m = scene.model
-        self.geoms, self.hq, self.hv = _grain_indices(scene)
-        self.contype, self.conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+        super().__init__(scene.model)
+        self.bodies = np.asarray(scene.grain_body, int)
+        _, self.hq, self.hv = _grain_indices(scene)
         self.waiting = np.zeros(scene.n_grains, bool)
-        for i in waiting:
-            self.waiting[i] = True
-            m.geom_contype[self.geoms[i]] = m.geom_conaffinity[self.geoms[i]] = 0
-        self.wq = self.wv = np.zeros(0, int)
-        self.q = np.zeros(0)
+        self.waiting[np.asarray(list(waiting), int)] = True
+        self._collide(self.bodies[self.waiting], on=False)
 
     def release(self, grains):
         """Give the grains (indices) their contacts back; they are no longer held."""
-        for i in grains:
-            self.waiting[i] = False
-            self.m.geom_contype[self.geoms[i]] = self.contype[self.geoms[i]]
-            self.m.geom_conaffinity[self.geoms[i]] = self.conaffinity[self.geoms[i]]
+        grains = np.asarray(list(grains), int)
+        self.waiting[grains] = False
+        self._collide(self.bodies[grains], on=True)
 
     def snapshot(self, d):
         """Hold the waiting grains where they are now."""
         w = np.flatnonzero(self.waiting)
-        self.wq, self.wv = self.hq[w].ravel(), self.hv[w].ravel()
-        self.q = d.qpos[self.wq].copy()
-
-    def hold(self, d, t: float = 0.0):
-        """Put the waiting grains back, at rest (call before every step; ``control(d, t)``)."""
-        if self.wq.size:
-            d.qpos[self.wq] = self.q
-            d.qvel[self.wv] = 0.0
-
-    def restore(self):
-        self.m.geom_contype[:] = self.contype
-        self.m.geom_conaffinity[:] = self.conaffinity
+        self._snapshot(d, self.hq[w].ravel(), self.hv[w].ravel())
 
 
 class _LayeredDrop:
