@@ -103,7 +103,8 @@ def test_bad_input_is_rejected_clearly():
         env.unwrapped.step(np.zeros(5, np.float32))
     env.reset(seed=0)
     for bad, msg in ((np.full(5, np.nan), "NaN"), (np.array([0, 0, np.inf, 0, 0]), "NaN or inf"),
-                     (np.zeros(4), "shape"), (np.zeros((1, 5)), "shape"), ("fast", "numeric")):
+                     (np.zeros(4), "shape"), (np.zeros((1, 5)), "shape"), ("fast", "numeric"),
+                     (np.zeros(5, complex), "real")):
         with pytest.raises(ValueError, match=msg):
             env.unwrapped.step(bad)
     _, _, term, _, info = env.unwrapped.step(np.full(5, 3.0, np.float32))  # out of range: clipped
@@ -117,7 +118,8 @@ def test_bad_input_is_rejected_clearly():
         env.unwrapped.encode_action(0.1, 9, 10)  # unknown grain type
     for kw in (dict(target_type="curly"), dict(grain_material="gold"), dict(n_targets_range=(0, 5)),
                dict(grain_count_range=(1, 500)), dict(preset="turbo"), dict(max_grain_type=12),
-               dict(render_mode="human")):
+               dict(render_mode="human"), dict(width=0), dict(height=481), dict(width=320.5),
+               dict(camera="front")):
         with pytest.raises(ValueError):
             TanglePickEnv(**kw)
     env.close()

@@ -11,8 +11,8 @@ import numpy as np
 from gymnasium import spaces
 
 from ..geometry import MATERIALS, GrainSpec, Material
-from ..world import (DROP_HEIGHT_RANGE, DWELL_RANGE, ENERGISE_DELAY_RANGE, GRAIN_COUNT_RANGE, TARGET_TYPES,
-                     PickParams, World)
+from ..world import (CAMERAS, DROP_HEIGHT_RANGE, DWELL_RANGE, ENERGISE_DELAY_RANGE, GRAIN_COUNT_RANGE, OFFSCREEN,
+                     TARGET_TYPES, PickParams, World)
 
 __all__ = ["ACTION_NAMES", "PickEnvBase"]
 
@@ -86,6 +86,13 @@ class PickEnvBase(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
+        # the scenes' offscreen buffer is 640 x 480 (world/scene.py) and their cameras are named; a
+        # bad size or name would otherwise fail only at the first render, inside MuJoCo's renderer
+        for name, v, hi in (("width", width, OFFSCREEN[0]), ("height", height, OFFSCREEN[1])):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= hi:
+                raise ValueError(f"{name} must be an integer in [1, {hi}] (pixels), got {v!r}")
+        if camera not in CAMERAS:
+            raise ValueError(f"camera must be one of {CAMERAS}, got {camera!r}")
         self.width, self.height, self.camera = int(width), int(height), camera
         # wall time differs run to run; Gymnasium's determinism checks compare infos exactly
         self.report_wall_time = bool(report_wall_time)
@@ -140,6 +147,8 @@ class PickEnvBase(gym.Env):
 
     def validate_action(self, action) -> np.ndarray:
         """Shape, dtype and finiteness checks; clear errors instead of a crash deep in MuJoCo."""
+        if np.iscomplexobj(action):
+            raise ValueError(f"action must be real, got complex values {action!r}")
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as e:

@@ -68,7 +68,8 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     ``drop_height_range``, ``energise_delay_range``, ``dwell_range``,
     ``segment_length``, ``segment_thickness`` (m), ``pile_pool``,
     ``height_map_size``, ``cache_dir`` (on-disk pile cache), ``report_wall_time``, ``render_mode``
-    ("rgb_array", "depth_array"), ``width``, ``height``, ``camera``.
+    ("rgb_array", "depth_array"), ``width``, ``height`` (pixels, at most 640 x 480), ``camera``
+    ("side", "top").
     """
 
     def __init__(self, **kwargs):

@@ -8,7 +8,7 @@ from .health import HealthMonitor, HealthReport, PhaseHealth
 from .protocol import (DROP_HEIGHT_RANGE, DWELL_RANGE, ENERGISE_DELAY_RANGE, GRAIN_COUNT_RANGE, PickParams,
                        PickResult, Pile, grain_polylines, magnet_force, make_pile, pick, picked_targets,
                        place_targets, remaining_pile)
-from .scene import TARGET_TYPES, Scene, build_scene
+from .scene import CAMERAS, OFFSCREEN, TARGET_TYPES, Scene, build_scene
 from .world import World
 
 __all__ = [
@@ -16,5 +16,5 @@ __all__ = [
     "TargetConfig", "WorldConfig", "default_config", "HealthMonitor", "HealthReport", "PhaseHealth",
     "DROP_HEIGHT_RANGE", "DWELL_RANGE", "ENERGISE_DELAY_RANGE", "GRAIN_COUNT_RANGE", "PickParams", "PickResult",
     "Pile", "grain_polylines", "magnet_force", "make_pile", "pick", "picked_targets", "place_targets",
-    "remaining_pile", "TARGET_TYPES", "Scene", "build_scene", "World",
+    "remaining_pile", "CAMERAS", "OFFSCREEN", "TARGET_TYPES", "Scene", "build_scene", "World",
 ]

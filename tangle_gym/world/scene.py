@@ -31,9 +31,12 @@ import numpy as np
 from ..geometry import GrainSpec
 from .config import WorldConfig
 
-__all__ = ["TARGET_TYPES", "Scene", "build_scene", "hourglass", "target_root"]
+__all__ = ["CAMERAS", "OFFSCREEN", "TARGET_TYPES", "Scene", "build_scene", "hourglass", "target_root"]
 
 TARGET_TYPES = ("non-spiky", "spiky")
+#: the named cameras of every scene, and the largest image (width, height; pixels) it renders offscreen
+CAMERAS = ("side", "top")
+OFFSCREEN = (640, 480)
 
 STATIC, GRAIN, TARGET, MAGNET = 1, 2, 4, 8
 _AFFINITY = {
@@ -350,8 +353,7 @@ def new_spec(cfg: WorldConfig) -> mujoco.MjSpec:
     o.gravity = [0, 0, -sc.gravity]
     if sc.sleep:
         o.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
-    spec.visual.global_.offwidth = 640
-    spec.visual.global_.offheight = 480
+    spec.visual.global_.offwidth, spec.visual.global_.offheight = OFFSCREEN
     spec.stat.extent = 0.3
     spec.stat.center = [0, 0, 0.05]
 
@@ -359,8 +361,9 @@ def new_spec(cfg: WorldConfig) -> mujoco.MjSpec:
                                     rgba=[0.85, 0.85, 0.85, 1], pos=[0, 0, -cfg.container.wall_thickness])
     _set_contact(floor, STATIC, cfg, 0.5)
     spec.worldbody.add_light(pos=[0, -0.3, 0.6], dir=[0, 0.5, -1])
-    spec.worldbody.add_camera(name="side", pos=[0, -0.32, 0.22], xyaxes=[1, 0, 0, 0, 0.55, 0.83])
-    spec.worldbody.add_camera(name="top", pos=[0, 0, 0.45], xyaxes=[1, 0, 0, 0, 1, 0])
+    side, top = CAMERAS
+    spec.worldbody.add_camera(name=side, pos=[0, -0.32, 0.22], xyaxes=[1, 0, 0, 0, 0.55, 0.83])
+    spec.worldbody.add_camera(name=top, pos=[0, 0, 0.45], xyaxes=[1, 0, 0, 0, 1, 0])
 
     return spec
 
