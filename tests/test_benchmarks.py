@@ -416,3 +416,37 @@ def test_pile_health_prints_a_row_a_pile_with_the_threaded_strands_per_phase(cap
         assert all(p.split()[0] in ("pour", "shake", "settle") for p in r[7].split(", "))
     summary = [r for r in rows if len(r) == 5]
     assert [r[2].strip() for r in summary] == ["2", "2"]
+
+
+def test_packing_vs_error_pairs_seeds_skips_strand_knobs_and_resumes(tmp_path, capsys):
+    """The packing half of the sweep: strand and protocol knobs are not run (a grain-only scene
+    cannot tell them from reference), each setting's difference is paired by seed against
+    reference's rows, a resumed run measures nothing new and a row of other physics is never
+    reported."""
+    import csv
+
+    from packing_vs_error import FIELDS, _settings, main
+
+    out = tmp_path / "pve.csv"
+    argv = ["--settings", "preset fast", "links=8", "--types", "0", "--seeds", "2", "--segments", "8",
+            "--time", "0.05", "--out", str(out)]
+    table = main(argv)
+    rows = list(csv.DictReader(out.open()))
+    assert list(rows[0]) == FIELDS
+    assert sorted((r["setting"], r["seed"]) for r in rows) == [("preset fast", "0"), ("preset fast", "1"),
+                                                               ("reference", "0"), ("reference", "1")]
+    keys = {n: c.settle_key() for n, c in _settings().items()}
+    assert all(r["config_key"] == keys[r["setting"]] for r in rows)
+    assert "not run: links=8" in capsys.readouterr().out
+    pf = {(r["setting"], r["seed"]): float(r["packing_fraction"]) for r in rows}
+    fast = next(t for t in table if t["setting"] == "preset fast")
+    paired = [pf[("preset fast", s)] - pf[("reference", s)] for s in "01"]
+    assert fast["diff"] == pytest.approx(np.mean(paired)) and fast["n"] == 2
+    assert all(0.0 < v < 0.9 for v in pf.values()), pf  # 8 bars lie in one layer: a low fraction
+    main(argv)  # resumed: nothing new
+    assert len(list(csv.DictReader(out.open()))) == 4
+    # a row of other physics (a stale key) is neither reported nor taken for the current one
+    text = out.read_text().replace(keys["preset fast"], "stale")
+    out.write_text(text.replace(rows[2]["packing_fraction"], "0.99999") if rows[2]["setting"] == "preset fast" else text)
+    table = main(argv + ["--report-only"])
+    assert [t["setting"] for t in table] == ["reference"]

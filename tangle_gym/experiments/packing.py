@@ -49,7 +49,15 @@ RESULT_FIELDS = ["n_segments", "mass_g", "d_c_over_d_g", "pile_height", "packing
 def replica(sweep, n_corners, material, n_grains, container_diameter, replica, seed, preset, vibrate_time,
             pour_batch_drop="none", config_key=None, amplitude=0.0005, frequency=30.0) -> dict:
     """One poured and vibrated pile; returns the measured row."""
-    cfg = checked_config(preset, config_key, settled=True)
+    return measure(checked_config(preset, config_key, settled=True), n_corners, material, n_grains,
+                   container_diameter, seed, vibrate_time, pour_batch_drop, amplitude, frequency)
+
+
+def measure(cfg, n_corners, material, n_grains, container_diameter, seed, vibrate_time, pour_batch_drop="none",
+            amplitude=0.0005, frequency=30.0) -> dict:
+    """:func:`replica` under any :class:`WorldConfig` ``cfg`` (e.g. one fidelity knob changed:
+    ``benchmarks/packing_vs_error.py``): the measured row of one poured and vibrated pile in a
+    container ``container_diameter`` (m) wide and 0.1 m tall."""
     spec = GrainSpec(int(n_corners), material=material)
     r = pour_and_vibrate(cfg, [spec] * int(n_grains), float(container_diameter), 0.1, seed=int(seed),
                          vibrate_time=float(vibrate_time), amplitude=amplitude, frequency=frequency,
