@@ -5,6 +5,11 @@
 
 A policy is ``scripted``, ``random`` or a path to a saved stable-baselines3
 PPO model (``.zip``).  Every policy sees the same seeds.
+
+``--show-actions N`` also prints each policy's deterministic action, decoded, on the first
+observation of seeds ``--seed`` to ``--seed`` + N - 1 (resets only, no pick), beside what the
+reset drew (pile, target count, and the quota of ``TanglePickQuota-v0``): what a learned policy
+chooses for which pile or quota.  ``--episodes 0`` skips the evaluation.
 """
 from __future__ import annotations
 
@@ -99,6 +104,22 @@ def evaluate(env_id: str, policy, episodes: int, seed: int = 0, env_kwargs=None,
     return {"env": env_id, "episodes": episodes, "seed": seed, "rows": rows, "summary": summary}
 
 
+def policy_actions(env_id: str, policy, n: int, seed: int = 0, env_kwargs=None) -> list[dict]:
+    """The policy's deterministic action, decoded (``decode_action``), on the first observation of
+    seeds ``seed`` .. ``seed + n - 1``, with the scalar items of each reset's info; nothing is picked."""
+    env = gym.make(env_id, **(env_kwargs or {}))
+    rows = []
+    try:
+        for k in range(n):
+            obs, info = env.reset(seed=seed + k)
+            action, _ = policy.predict(obs, deterministic=True)
+            drawn = {key: v for key, v in info.items() if isinstance(v, (int, float, str, bool, np.integer))}
+            rows.append({"seed": seed + k, **drawn, **env.unwrapped.decode_action(action)})
+    finally:
+        env.close()
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--env", default="TanglePick-v0")
@@ -107,14 +128,29 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--env-kwargs", default="{}", help="JSON dict of env constructor arguments")
     ap.add_argument("--out", default=None, help="write results to this .json or .csv")
+    ap.add_argument("--show-actions", type=int, default=0, metavar="N",
+                    help="print each policy's decoded action on the first observation of N seeds")
     a = ap.parse_args(argv)
+    if a.episodes < 0 or a.show_actions < 0 or not (a.episodes or a.show_actions):
+        raise SystemExit("--episodes and --show-actions must be >= 0, and one of them positive")
     kwargs = json.loads(a.env_kwargs)
     probe = gym.make(a.env, **kwargs)
-    results = {}
+    results, actions = {}, {}
     for name in a.policies:
         pol = load_policy(name, probe.unwrapped, a.seed)
-        results[name] = evaluate(a.env, pol, a.episodes, a.seed, kwargs)
+        if a.episodes:
+            results[name] = evaluate(a.env, pol, a.episodes, a.seed, kwargs)
+        if a.show_actions:
+            actions[name] = policy_actions(a.env, pol, a.show_actions, a.seed, kwargs)
     probe.close()
+    for name, rows in actions.items():
+        print(f"{name}: deterministic action on the first observation of seeds {a.seed}..{a.seed + a.show_actions - 1}")
+        keys = list(rows[0])
+        print("  " + " ".join(f"{k:>14}" for k in keys))
+        for r in rows:
+            print("  " + " ".join(f"{r[k]:>14.3f}" if isinstance(r[k], float) else f"{str(r[k]):>14}" for k in keys))
+    if not results:
+        return actions
     print(f"{a.env}  episodes={a.episodes}  seeds {a.seed}..{a.seed + a.episodes - 1}  kwargs={kwargs}")
     print(f"{'policy':<24}{'return':>16}{'picked':>16}{'picking ratio':>18}{'wall s/ep':>12}{'healthy':>9}")
     for name, r in results.items():

@@ -238,6 +238,22 @@ def test_scripted_picker_with_cornered_grains_beats_bars_on_same_seeds():
     assert s["summary"]["picked"]["mean"] > bars["summary"]["picked"]["mean"] + 3, (s["rows"], bars["rows"])
 
 
+def test_show_actions_prints_the_decoded_action_beside_what_the_reset_drew(capsys):
+    """``evaluate --show-actions``: resets only, the quota env's quota beside each action."""
+    from baselines.evaluate import main
+
+    kw = '{"n_targets_range": [3, 3], "preset": "fast", "pile_pool": 1, "quota_range": [1, 3]}'
+    out = main(["--env", "TanglePickQuota-v0", "--policies", "scripted", "--episodes", "0", "--show-actions", "3",
+                "--env-kwargs", kw])
+    rows = out["scripted"]
+    assert [r["seed"] for r in rows] == [0, 1, 2]
+    assert all(1 <= r["quota"] <= 3 and r["grain_type"] == 4 and r["n_targets"] == 3 for r in rows)
+    text = capsys.readouterr().out
+    assert "quota" in text and "grain_count" in text and len(text.strip().splitlines()) == 5
+    with pytest.raises(SystemExit):
+        main(["--episodes", "0"])
+
+
 def test_random_policy_is_seeded_and_inside_the_action_space():
     probe = gym.make("TanglePick-v0", n_targets_range=(30, 30), preset="fast")
     a, b = RandomPolicy(probe, seed=3), RandomPolicy(probe, seed=3)
