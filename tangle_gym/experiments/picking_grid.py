@@ -258,6 +258,9 @@ def _plot(rows, path):
                     s.append(np.std(v) if v else np.nan)
                 ax.errorbar(ngs_all, m, yerr=s, fmt="o-", ms=3, capsize=2, label=f"type {c}")
             ax.set_title(f"{tt}, N_t = {nt}", fontsize=8)
+            pad = 0.1 * (ngs_all[-1] - ngs_all[0])  # every panel on the grid's N_g axis, a cell not run yet left empty
+            ax.set_xlim(ngs_all[0] - pad, ngs_all[-1] + pad)
+            ax.set_xticks(ngs_all)
             ax.set_xlabel("N_g", fontsize=8)
             if j == 0:
                 ax.set_ylabel("Pick / N_t")
