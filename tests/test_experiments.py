@@ -433,3 +433,24 @@ def test_picking_grid_report_of_a_single_grain_count(tmp_path, capsys):
     report(rows, tmp_path)
     out = capsys.readouterr().out
     assert "N_g=100: 0.640+-0.440 [2/3 whole]" in out and out.count("whole]") == 1
+
+
+def test_picking_grid_plot_puts_every_panel_on_the_grids_grain_axis(tmp_path):
+    """A panel whose N_t has run only some grain counts still spans the grid's N_g axis (with one
+    grain count it was scaled to that single point)."""
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from tangle_gym.experiments.picking_grid import _plot
+
+    rows = [dict(target_type="spiky", n_targets=nt, n_grains=ng, grain_type=c, picking_ratio=0.1 * c)
+            for nt, ngs in ((50, (50, 100, 150)), (150, (50,))) for ng in ngs for c in (0, 4)]
+    fig = _plot(rows, tmp_path / "grid.png")
+    try:
+        assert (tmp_path / "grid.png").exists() and len(fig.axes) == 2
+        for ax in fig.axes:
+            assert list(ax.get_xticks()) == [50, 100, 150]
+            lo, hi = ax.get_xlim()
+            assert lo < 50 and hi > 150
+    finally:
+        plt.close(fig)

@@ -270,6 +270,7 @@ def _plot(rows, path):
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     print(f"plot: {path}")
+    return fig
 
 
 def parser() -> argparse.ArgumentParser:
