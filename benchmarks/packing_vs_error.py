@@ -34,7 +34,7 @@ from speed_vs_error import _settings  # noqa: E402
 
 from tangle_gym.experiments.fitting import mean_ci  # noqa: E402
 from tangle_gym.experiments.packing import measure  # noqa: E402
-from tangle_gym.experiments.runner import append_rows, read_rows  # noqa: E402
+from tangle_gym.experiments.runner import read_rows, run_tasks  # noqa: E402
 
 FIELDS = ["setting", "config_key", "n_corners", "n_segments", "vibrate_time", "seed", "packing_fraction", "healthy",
           "problems", "sim_s", "wall_s"]
@@ -61,24 +61,23 @@ def grain_settings(names) -> tuple[dict, list]:
     return run, same
 
 
+def pile(setting, config_key, n_corners, n_segments, vibrate_time, seed) -> dict:
+    """One pile of the sweep (a ``runner.run_tasks`` task): the measured columns of its row."""
+    cfg = _settings()[setting]
+    if cfg.settle_key() != config_key:
+        raise RuntimeError(f"{setting}: planned for config {config_key}, this checkout's is {cfg.settle_key()}")
+    nc = int(n_corners)
+    r = measure(cfg, nc, "acrylic", int(n_segments) // (nc + 1), D_C, int(seed), float(vibrate_time),
+                pour_batch_drop="0.1")
+    return {k: r[k] for k in FIELDS[6:]}
+
+
 def run(args, settings) -> list[dict]:
-    done = {(r["setting"], r["config_key"], r["n_corners"], r["n_segments"], r["vibrate_time"], r["seed"])
-            for r in read_rows(args.out)}
-    for name, cfg in settings.items():
-        key = cfg.settle_key()
-        for nc in args.types:
-            n_grains = args.segments // (nc + 1)
-            for seed in range(args.seeds):
-                k = (name, key, str(nc), str(n_grains * (nc + 1)), str(float(args.time)), str(seed))
-                if k in done:
-                    continue
-                r = measure(cfg, nc, "acrylic", n_grains, D_C, seed, args.time, pour_batch_drop="0.1")
-                row = dict(setting=name, config_key=key, n_corners=nc, n_segments=r["n_segments"],
-                           vibrate_time=float(args.time), seed=seed, packing_fraction=r["packing_fraction"],
-                           healthy=r["healthy"], problems=r["problems"], sim_s=r["sim_s"], wall_s=r["wall_s"])
-                append_rows(args.out, FIELDS, [row])
-                print(f"  {name}: type {nc}, seed {seed}: P.F. {r['packing_fraction']:.4f} in {r['wall_s']:.1f} s"
-                      + ("" if r["healthy"] else f" (unhealthy: {r['problems']})"), flush=True)
+    """Measure the piles not yet in ``--out`` (the project's resumable runner); return every row there."""
+    tasks = [dict(setting=name, config_key=cfg.settle_key(), n_corners=nc,
+                  n_segments=(args.segments // (nc + 1)) * (nc + 1), vibrate_time=float(args.time), seed=seed)
+             for name, cfg in settings.items() for nc in args.types for seed in range(args.seeds)]
+    run_tasks(pile, tasks, args.out, FIELDS, label="packing piles")
     return read_rows(args.out)
 
 
