@@ -1,11 +1,17 @@
 """The health of settled piles, one row a pile: what the report flags, strands threaded through
 the container wall (per phase), and each phase's deepest contact with the two geoms that
-reached it (the report's ``PhaseHealth.deepest_pair``).
+reached it (the report's ``PhaseHealth.deepest_pair``), by MuJoCo's contact depths and by the
+geometric reading (``PhaseHealth.geometric_penetration_ratio``: capsule-box depths from the poses).
+
+``--audit DIR`` judges every pile file cached in DIR by one of ``--presets`` in its final state:
+the strands with a capsule (stem or spike) whose centre line reaches a wall stave's mid-plane
+(geometric reading >= 0.99), i.e. embedded in the wall; MuJoCo 4.0.1's contact depth misses them.
 
 Usage::
 
     python benchmarks/pile_health.py --presets fast default --targets 30 50 --seeds 6 --target-types spiky
     python benchmarks/pile_health.py --presets fast:container.strand_wall_thickness=0.004 --targets 30 --seeds 6
+    python benchmarks/pile_health.py --presets default reference --audit /tmp/tgcache_acc4
 
 ``--presets`` takes ``bench_world.py``'s variants (``preset:section.field=value``).  With
 ``--cache-dir`` piles are read from (and written to) that cache; a pile file written before
@@ -20,19 +26,21 @@ import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
 
-from tangle_gym.world import World  # noqa: E402
+from tangle_gym.world import HealthMonitor, World, build_scene  # noqa: E402
 
 
 def pile_table(presets, targets, seeds: int, target_types, cache_dir=None) -> list:
     """Print one markdown row a pile and return the rows as dicts."""
     rows = []
     print(f"MuJoCo {mujoco.__version__}")
-    print("| preset | targets | seed | healthy | problems | threaded strands (per phase) | settle s | deepest ratio per phase (pair) |")
-    print("| --- | --- | ---: | --- | --- | --- | ---: | --- |")
+    print("| preset | targets | seed | healthy | problems | threaded strands (per phase) | settle s | deepest ratio per phase (pair) "
+          "| geometric reading per phase (pair) |")
+    print("| --- | --- | ---: | --- | --- | --- | ---: | --- | --- |")
     for label in presets:
         world = World(preset_config(label), cache_dir=cache_dir)
         for nt in targets:
@@ -46,12 +54,68 @@ def pile_table(presets, targets, seeds: int, target_types, cache_dir=None) -> li
                     # file written before it did has none
                     deep = ", ".join(f"{p.phase} {p.max_penetration_ratio:.2f} ({p.deepest_pair})"
                                      for p in ph if p.deepest_pair) or "-"
+                    geo = ", ".join(f"{p.phase} {p.geometric_penetration_ratio:.2f} ({p.geometric_deepest_pair})"
+                                    for p in ph if p.geometric_deepest_pair) or "-"
                     threaded = " / ".join(str(p.targets_in_wall) for p in ph)
                     print(f"| {label} | {nt} {tt} | {seed} | {pile.health.ok} | {'; '.join(pile.health.problems) or '-'} "
-                          f"| {threaded} | {wall_s:.1f} | {deep} |", flush=True)
+                          f"| {threaded} | {wall_s:.1f} | {deep} | {geo} |", flush=True)
                     rows.append(dict(preset=label, n_targets=nt, target_type=tt, seed=seed, ok=pile.health.ok,
                                      threaded=[p.targets_in_wall for p in ph],
-                                     worst={p.phase: (p.max_penetration_ratio, p.deepest_pair) for p in ph}))
+                                     worst={p.phase: (p.max_penetration_ratio, p.deepest_pair) for p in ph},
+                                     geometric={p.phase: (p.geometric_penetration_ratio, p.geometric_deepest_pair)
+                                                for p in ph}))
+    return rows
+
+
+def embedded_strands(cfg, pile) -> tuple:
+    """(strands, deepest): the strands of ``pile`` (indices) with a capsule-box contact whose
+    geometric reading is at least 0.99 (a centre line at a wall stave's mid-plane) in its final
+    state, and the deepest geometric reading of any contact there."""
+    sc = build_scene(cfg, (), pile.n_targets, pile.target_type)
+    data = mujoco.MjData(sc.model)
+    data.qpos[: pile.qpos.size] = pile.qpos
+    mujoco.mj_forward(sc.model, data)
+    n = data.ncon
+    if not n:
+        return np.zeros(0, int), 0.0
+    mon = HealthMonitor(sc)
+    c = data.contact
+    g1, g2, dist = c.geom1[:n], c.geom2[:n], c.dist[:n]
+    ratio = -dist / (mon.half_thickness[g1] + mon.half_thickness[g2])
+    geo = mon._geometric_ratio(data, g1, g2, dist, ratio)
+    strand_of = np.full(sc.model.nbody, -1)
+    strand_of[sc.target_bodies] = np.arange(pile.n_targets)[:, None]
+    deep = geo >= 0.99
+    owners = np.concatenate([strand_of[sc.model.geom_bodyid[g1[deep]]], strand_of[sc.model.geom_bodyid[g2[deep]]]])
+    return np.unique(owners[owners >= 0]), float(geo.max())
+
+
+def audit(presets, cache_dir) -> list:
+    """Judge every pile cached in ``cache_dir`` by one of ``presets`` (matched by key) in its final
+    state; print one summary row per (preset, target count, type) and return one dict a pile."""
+    rows = []
+    files = {f.name[len("pile-"):-len(".npz")]: f for f in Path(cache_dir).glob("pile-*.npz")}
+    for label in presets:
+        cfg = preset_config(label)
+        world = World(cfg, cache_dir=cache_dir)
+        for key in sorted(files):
+            with np.load(files[key]) as z:
+                nt, seed = int(z["meta"][0]), int(z["meta"][1])
+                tt = str(z["target_type"])
+            if cfg.pile_key(nt, tt, seed) != key:
+                continue
+            strands, deepest = embedded_strands(cfg, world.pile(seed, tt, nt))
+            rows.append(dict(preset=label, n_targets=nt, target_type=tt, seed=seed, embedded=strands.size,
+                             deepest=deepest))
+    print(f"MuJoCo {mujoco.__version__}; piles cached in {cache_dir}, judged in their final state")
+    print("| preset | targets | piles | with an embedded strand | embedded strands (mean, max) | deepest geometric reading (median, max) |")
+    print("| --- | --- | ---: | ---: | ---: | ---: |")
+    for group in sorted({(r["preset"], r["n_targets"], r["target_type"]) for r in rows}):
+        rs = [r for r in rows if (r["preset"], r["n_targets"], r["target_type"]) == group]
+        e = np.array([r["embedded"] for r in rs])
+        dd = np.array([r["deepest"] for r in rs])
+        print(f"| {group[0]} | {group[1]} {group[2]} | {len(rs)} | {int((e > 0).sum())} | {e.mean():.1f}, {e.max()} "
+              f"| {np.median(dd):.2f}, {dd.max():.2f} |")
     return rows
 
 
@@ -62,7 +126,11 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=6)
     ap.add_argument("--target-types", nargs="+", default=["spiky", "non-spiky"])
     ap.add_argument("--cache-dir", default=None)
+    ap.add_argument("--audit", metavar="DIR", help="judge the piles cached in DIR instead of making piles")
     a = ap.parse_args(argv)
+    if a.audit:
+        audit(a.presets, a.audit)
+        return
     rows = pile_table(a.presets, a.targets, a.seeds, a.target_types, a.cache_dir)
     print("\n| preset | targets | piles | healthy | with a threaded strand at the end |")
     print("| --- | --- | ---: | ---: | ---: |")

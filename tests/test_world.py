@@ -372,17 +372,20 @@ def test_a_pile_cached_before_the_strand_wall_check_is_judged_on_load(tmp_path, 
         files = {k: z[k] for k in z.files}
     phases = json.loads(str(files["health"]))
     assert all(ph["targets_in_wall"] == 0 for ph in phases)
+    assert all(0 <= ph["geometric_penetration_ratio"] <= 1 for ph in phases)  # read while it settled
     fresh = World(cfg, cache_dir=tmp_path)
     monkeypatch.setattr(World, "_targets_in_wall", lambda self, *a: pytest.fail("judged a current file"))
     assert fresh.pile(0, "non-spiky", 3).health.ok
     for ph in phases:
-        del ph["targets_in_wall"]
+        del ph["targets_in_wall"], ph["geometric_penetration_ratio"]
     files["health"] = np.array(json.dumps(phases))
     np.savez(path, **files)
     monkeypatch.setattr(World, "_targets_in_wall", lambda self, n, tt, q: 2 if (n, tt, q.size) == (3, "non-spiky", files["qpos"].size) else -1)
     old = World(cfg, cache_dir=tmp_path).pile(0, "non-spiky", 3)
     assert [ph.targets_in_wall for ph in old.health.phases] == [0] * (len(phases) - 1) + [2]
     assert not old.health.ok and "targets_in_wall=2" in old.health.problems[-1]
+    # the geometric reading was not taken then: not measured (NaN), never a clean 0
+    assert all(np.isnan(ph.geometric_penetration_ratio) for ph in old.health.phases)
     monkeypatch.undo()
     assert World(cfg, cache_dir=tmp_path)._targets_in_wall(3, "non-spiky", files["qpos"]) == 0  # the real judge
 
@@ -416,6 +419,64 @@ def test_health_monitor_flags_bad_states():
     d.qpos[a] = np.nan
     mon.begin(d, "nan")
     assert mon.end(d).nan
+
+
+def test_the_geometric_penetration_reading_is_the_exact_capsule_box_depth():
+    """``PhaseHealth.geometric_penetration_ratio`` reads a capsule-box depth from the two geoms'
+    poses: a bar laid along stave 0's inner face with its centre line ``delta`` inside it is
+    ``(r + delta) / (r + t / 2)`` deep, whatever MuJoCo's contact reports; the alarm reads it only
+    where ``HealthConfig.penetration_depth`` is "geometry", and says so."""
+    from tangle_gym.world.health import segment_box_distance
+
+    # the segment search against a dense sampling of the same segments
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(-0.01, 0.01, (2, 200, 3))
+    half = rng.uniform(0.001, 0.005, (200, 3))
+    t = np.linspace(0, 1, 20001)[None, :, None]
+    q = np.abs(a[:, None] + t * (b - a)[:, None]) - half[:, None]
+    dense = (np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(axis=-1), 0)).min(axis=1)
+    got = segment_box_distance(a, b, half)
+    assert np.all(got <= dense + 1e-12) and np.allclose(got, dense, atol=2e-6)
+    assert segment_box_distance(np.array([[0.0, 0, 0.01]]), np.array([[0.0, 0, 0.02]]), np.ones((1, 3)) * 0.002)[0] \
+        == pytest.approx(0.008)  # a segment above the box: its lower end's distance
+
+    spec = GrainSpec(0)
+    r, t_wall = spec.thickness / 2, CFG.container.wall_thickness
+    r_in = CFG.container.diameter / 2
+    readings = {}
+    for depth_mode in ("contact", "geometry"):
+        cfg = CFG.replace(health=dataclasses.replace(CFG.health, penetration_depth=depth_mode))
+        sc = build_scene(cfg, [spec])
+        d = mujoco.MjData(sc.model)
+        a = sc.grain_qadr[0]
+        mon = HealthMonitor(sc)
+        for delta in (0.0005, 0.0015, 0.00198):
+            # the bar along y (its body x turned by 90 degrees about z), its centre line delta into stave 0
+            d.qpos[a:a + 7] = [r_in + delta, 0, 0.02, np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]
+            mujoco.mj_forward(sc.model, d)
+            mon.begin(d, "wall")
+            h = mon.end(d)
+            assert h.geometric_penetration_ratio == pytest.approx((r + delta) / (r + t_wall / 2), abs=1e-6), (delta, h)
+            assert re.fullmatch(r"g0 / stave0", h.geometric_deepest_pair), h
+            assert h.penetration_reading == depth_mode
+            readings[depth_mode, delta] = h
+        # a bar through the wall at 45 degrees: its centre line crosses stave 0's mid-plane, an
+        # exact 1.0, which MuJoCo 4.0.1's contact reads 0.44 deep (a radial bar it misses entirely)
+        d.qpos[a:a + 7] = [r_in + 0.004, 0, 0.02, np.cos(np.pi / 8), 0, np.sin(np.pi / 8), 0]
+        mujoco.mj_forward(sc.model, d)
+        mon.begin(d, "through")
+        h = mon.end(d)
+        assert h.geometric_penetration_ratio == pytest.approx(1.0, abs=1e-6), h
+        assert h.penetration_exceeded == (depth_mode == "geometry" or h.max_penetration_ratio > 0.99)
+    deep = readings["geometry", 0.00198]
+    assert deep.geometric_penetration_ratio > 0.99 and deep.penetration_exceeded
+    assert "penetration_exceeded (0.99: g0 / stave0, geometric)" in HealthReport([deep]).problems[0]
+    assert not readings["geometry", 0.0015].penetration_exceeded
+    for delta in (0.0005, 0.0015, 0.00198):  # the contact reading judges by MuJoCo's depth alone
+        h = readings["contact", delta]
+        assert h.penetration_exceeded == (h.max_penetration_ratio > CFG.health.max_penetration_ratio)
+    with pytest.raises(ValueError, match="penetration_depth"):
+        dataclasses.replace(CFG.health, penetration_depth="exact")
 
 
 def test_pile_generation_vectorised_and_cached(tmp_path):
@@ -685,6 +746,8 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
         return ref.replace(**{sub: dataclasses.replace(getattr(ref, sub), **{name: value})})
 
     def other(v):
+        if isinstance(v, str):  # the one string knob, HealthConfig.penetration_depth
+            return {"contact": "geometry"}[v]
         return 7 if v is None else (not v) if isinstance(v, bool) else 2 * v + 1
 
     for (sub, name), neutral in C._KEY_NEUTRAL.items():

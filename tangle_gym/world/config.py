@@ -362,6 +362,15 @@ class HealthConfig:
     #: 4.1.0 reports capsule-box depths up to 1.8x it (a spike deep in a wall box) and so
     #: flags spiky pours that 4.0.1 reads at 0.82 to 0.98 (benchmarks/mujoco_version_probe.py)
     max_penetration_ratio: float = 0.99
+    #: what the alarm reads: "contact" (MuJoCo's contact depths, ``max_penetration_ratio``; every
+    #: recorded row so far) or "geometry" (capsule-box depths from the geoms' poses,
+    #: ``geometric_penetration_ratio``: exact under any MuJoCo).  Both are always reported
+    penetration_depth: str = "contact"
+
+    def __post_init__(self):
+        _check_positive(self, "max_speed", "max_penetration_ratio", "world_half_width", "world_height")
+        if self.penetration_depth not in ("contact", "geometry"):
+            raise ValueError(f"penetration_depth must be 'contact' or 'geometry', got {self.penetration_depth!r}")
     #: m, the world box is |x|,|y| < this, -0.01 < z < world_height: the floor's drawn half-size
     #: (0.3 m until pick physics 0.3.0 flagged a grain that fell off the magnet, bounced off the
     #: rim and slid to rest 0.302 m out as escaped, in 3 grid picks)
@@ -400,7 +409,7 @@ _PILE_ONLY = {("container", "strand_wall_thickness"): None}
 _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None,
                 ("container", "strand_wall_thickness"): None,
                 ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0,
-                ("protocol", "drop_in_layers"): False}
+                ("protocol", "drop_in_layers"): False, ("health", "penetration_depth"): "contact"}
 
 
 @dataclass(frozen=True)

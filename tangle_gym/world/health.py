@@ -16,9 +16,31 @@ from dataclasses import asdict, dataclass, field
 import mujoco
 import numpy as np
 
-__all__ = ["PhaseHealth", "HealthReport", "HealthMonitor"]
+__all__ = ["PhaseHealth", "HealthReport", "HealthMonitor", "segment_box_distance"]
 
 _WARNING_NAMES = [w.name for w in sorted(mujoco.mjtWarning.__members__.values(), key=int) if w.name != "mjNWARNING"]
+
+
+def segment_box_distance(a: np.ndarray, b: np.ndarray, half: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """(N,) signed distance (m, negative inside) of the segments ``a``-``b`` ((N, 3) each, in
+    their boxes' frames) to boxes of half-sizes ``half`` ((N, 3)) centred at the origin.
+
+    It is the minimum of the box's signed distance field along the segment; that field is
+    convex (the box is), so a golden-section search finds it: 30 iterations narrow it to
+    5e-7 of the segment's length (5 nm of a 10 mm link)."""
+    d = b - a
+
+    def sdf(t):
+        q = np.abs(a + t[:, None] * d) - half
+        return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    lo, hi = np.zeros(len(a)), np.ones(len(a))
+    for _ in range(iterations):
+        t1, t2 = hi - g * (hi - lo), lo + g * (hi - lo)
+        left = sdf(t1) <= sdf(t2)  # the minimum lies in [lo, t2]
+        hi, lo = np.where(left, t2, hi), np.where(left, lo, t1)
+    return np.minimum(sdf((lo + hi) / 2), np.minimum(sdf(lo * 0), sdf(hi * 0 + 1)))
 
 
 @dataclass
@@ -46,7 +68,25 @@ class PhaseHealth:
     #: ``t<strand>_<link> stem`` / ``spike``, ``g<grain>``, ``stave<k>``, ``container_floor``,
     #: ``floor``, ``magnet_disk`` (empty when no contact penetrated)
     deepest_pair: str = ""
+    #: ``max_penetration_ratio`` with the depth of every capsule-box contact computed from the two
+    #: geoms' poses (exact) instead of the contact's depth, which MuJoCo 4.0.1 caps at the
+    #: capsule's radius + the box's half-size beyond the radius and 4.1.0 over-reports there (up
+    #: to 1.8x, benchmarks/mujoco_version_probe.py); other pairs as reported.  The alarm reads it
+    #: where ``HealthConfig.penetration_depth`` is "geometry" (NaN in a pile file cached before
+    #: it was read, session 17)
+    geometric_penetration_ratio: float = 0.0
+    geometric_deepest_pair: str = ""
+    #: which reading the alarm compared with ``HealthConfig.max_penetration_ratio``: "contact"
+    #: (``max_penetration_ratio``) or "geometry" (``geometric_penetration_ratio``)
+    penetration_reading: str = "contact"
     penetration_exceeded: bool = False
+
+    @property
+    def alarm_ratio(self) -> tuple:
+        """(ratio, pair) of the reading the penetration alarm judged."""
+        if self.penetration_reading == "geometry":
+            return self.geometric_penetration_ratio, self.geometric_deepest_pair
+        return self.max_penetration_ratio, self.deepest_pair
 
     @property
     def ok(self) -> bool:
@@ -79,7 +119,9 @@ class HealthReport:
             bits = [f"{k} x{v}" for k, v in p.warnings.items()]
             bits += [n for n in ("nan", "speed_blowup") if getattr(p, n)]
             if p.penetration_exceeded:
-                bits.append(f"penetration_exceeded ({p.max_penetration_ratio:.2f}: {p.deepest_pair or '?'})")
+                ratio, pair = p.alarm_ratio
+                bits.append(f"penetration_exceeded ({ratio:.2f}: {pair or '?'}"
+                            + (", geometric)" if p.penetration_reading == "geometry" else ")"))
             bits += [f"{n}={getattr(p, n)}" for n in ("escaped", "below_floor", "grains_in_wall", "targets_in_wall") if getattr(p, n)]
             out.append(f"{p.phase}: " + ", ".join(bits))
         return out
@@ -116,6 +158,10 @@ class HealthMonitor:
             sel = gt == t
             half[sel] = h[sel]
         self.half_thickness = half
+        # capsule-box pairs get their depth from the poses too (geometric_penetration_ratio)
+        self._capsule = gt == G.mjGEOM_CAPSULE
+        self._box = gt == G.mjGEOM_BOX
+        self._size = gs
         self._target_geoms = set(np.asarray(scene.target_geoms).tolist())
         # points along every grain's centre line (body frame, at most a thickness apart) for the wall
         # check: a grain's centre of mass is no test, a hooked U or zigzag hanging over the rim has
@@ -138,6 +184,7 @@ class HealthMonitor:
         self._phase = None
         self._warn0 = None
         self._deepest = None  # (geom1, geom2) of the phase's deepest contact so far
+        self._geo_deepest = None  # the same by the geometric reading
 
     def geom_label(self, g: int) -> str:
         """Who geom ``g`` belongs to: ``t3_5 stem`` (strand 3, link 5), ``t3_5 spike``, ``g7``
@@ -152,8 +199,8 @@ class HealthMonitor:
         return body
 
     def begin(self, data, phase: str):
-        self._phase = PhaseHealth(phase)
-        self._deepest = None
+        self._phase = PhaseHealth(phase, penetration_reading=self.cfg.penetration_depth)
+        self._deepest = self._geo_deepest = None
         self._warn0 = np.array([data.warning[i].number for i in range(len(_WARNING_NAMES))])
 
     def sample(self, data, steps: int = 0):
@@ -179,6 +226,34 @@ class HealthMonitor:
                 if r[i] > p.max_penetration_ratio:
                     p.max_penetration_ratio = float(r[i])
                     self._deepest = (int(g1[i]), int(g2[i]))
+                rg = self._geometric_ratio(data, g1, g2, d, r)
+                i = int(np.argmax(rg))
+                if rg[i] > p.geometric_penetration_ratio:
+                    p.geometric_penetration_ratio = float(rg[i])
+                    self._geo_deepest = (int(g1[i]), int(g2[i]))
+
+    def _geometric_ratio(self, data, g1, g2, dist, ratio) -> np.ndarray:
+        """The contacts' penetration ratios with every capsule-box contact's depth read from the
+        two geoms' poses.  Every one, not only the deep ones: for a capsule through a box
+        MuJoCo 4.0.1 can report a contact of almost no depth (a 1.5 mm bar through a 4 mm wall
+        box read 0.005 for an exact 1.0; of 1,162 random bar poses 0.95 to 1.0 deep the reading was
+        0.45 short on average, never over; tests/test_world.py)."""
+        cap, box, size = self._capsule, self._box, self._size
+        swap = box[g1] & cap[g2]
+        c = np.where(swap, g2, g1)
+        b = np.where(swap, g1, g2)
+        sel = np.flatnonzero(cap[c] & box[b])
+        if not sel.size:
+            return ratio
+        c, b = c[sel], b[sel]
+        rb = data.geom_xmat[b].reshape(-1, 3, 3)
+        axis = data.geom_xmat[c].reshape(-1, 3, 3)[:, :, 2] * size[c, 1:2]  # half the segment
+        centre = np.einsum("nji,nj->ni", rb, data.geom_xpos[c] - data.geom_xpos[b])  # box frame
+        axis = np.einsum("nji,nj->ni", rb, axis)
+        depth = size[c, 0] - segment_box_distance(centre - axis, centre + axis, size[b])
+        out = ratio.copy()
+        out[sel] = depth / (self.half_thickness[c] + self.half_thickness[b])
+        return out
 
     def end(self, data) -> PhaseHealth:
         p = self._phase
@@ -189,7 +264,7 @@ class HealthMonitor:
             p.nan = True
         c = self.cfg
         p.speed_blowup = p.max_speed > c.max_speed
-        p.penetration_exceeded = p.max_penetration_ratio > c.max_penetration_ratio
+        p.penetration_exceeded = p.alarm_ratio[0] > c.max_penetration_ratio
         x = data.xpos[self.dyn_bodies]
         if np.all(np.isfinite(x)):
             outside = (np.abs(x[:, 0]) > c.world_half_width) | (np.abs(x[:, 1]) > c.world_half_width) | (x[:, 2] > c.world_height)
@@ -209,6 +284,8 @@ class HealthMonitor:
         p.targets_in_wall = self.targets_in_wall(data)
         if self._deepest is not None:
             p.deepest_pair = " / ".join(self.geom_label(g) for g in self._deepest)
+        if self._geo_deepest is not None:
+            p.geometric_deepest_pair = " / ".join(self.geom_label(g) for g in self._geo_deepest)
         self._phase = None
         return p
 

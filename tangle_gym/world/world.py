@@ -118,6 +118,8 @@ class World:
             n, seed, top, height, sim, wall = z["meta"]
             if "health" in z:  # the pile's own per-phase report
                 phases = json.loads(str(z["health"]))
+                for ph in phases:  # written before the geometric reading (session 17): not measured
+                    ph.setdefault("geometric_penetration_ratio", float("nan"))
                 health = HealthReport([PhaseHealth(**ph) for ph in phases])
                 if phases and any("targets_in_wall" not in ph for ph in phases):
                     # written before strands were checked for the wall (session 14): judge the
