@@ -7,11 +7,17 @@ geometric reading (``PhaseHealth.geometric_penetration_ratio``: capsule-box dept
 the strands with a capsule (stem or spike) whose centre line reaches a wall stave's mid-plane
 (geometric reading >= 0.99), i.e. embedded in the wall; MuJoCo 4.0.1's contact depth misses them.
 
+``--placed`` prints, instead, how far the pour's placed strands (before any step) reach past the
+container's inner radius and how many contacts they make with the wall staves, for each preset
+and target type: the "tangent" placement of the piles before session 17 started the outer ring
+inside the wall (``TargetConfig.arc_start``).
+
 Usage::
 
     python benchmarks/pile_health.py --presets fast default --targets 30 50 --seeds 6 --target-types spiky
     python benchmarks/pile_health.py --presets fast:container.strand_wall_thickness=0.004 --targets 30 --seeds 6
     python benchmarks/pile_health.py --presets default reference --audit /tmp/tgcache_acc4
+    python benchmarks/pile_health.py --presets fast fast:targets.arc_start=tangent --targets 50 --seeds 6 --placed
 
 ``--presets`` takes ``bench_world.py``'s variants (``preset:section.field=value``).  With
 ``--cache-dir`` piles are read from (and written to) that cache; a pile file written before
@@ -85,9 +91,51 @@ def embedded_strands(cfg, pile) -> tuple:
     geo = mon._geometric_ratio(data, g1, g2, dist, ratio)
     strand_of = np.full(sc.model.nbody, -1)
     strand_of[sc.target_bodies] = np.arange(pile.n_targets)[:, None]
-    deep = geo >= 0.99
+    cap, box = mon._capsule, mon._box
+    deep = (geo >= 0.99) & ((cap[g1] & box[g2]) | (box[g1] & cap[g2]))
     owners = np.concatenate([strand_of[sc.model.geom_bodyid[g1[deep]]], strand_of[sc.model.geom_bodyid[g2[deep]]]])
     return np.unique(owners[owners >= 0]), float(geo.max())
+
+
+def placed(presets, targets, seeds: int, target_types) -> list:
+    """Print one row per (preset, N_t, target type): over ``seeds`` placements, the furthest reach
+    past the container's inner radius (mm; negative: clear of it) of any stem and of any geom
+    (spikes included), the deepest geometric reading and the mean number of wall contacts."""
+    from tangle_gym.world.protocol import place_targets
+
+    rows = []
+    print("| preset | targets | stems past the inner radius, max (mm) | any geom, max (mm) | deepest geometric reading "
+          "| wall contacts (mean) |")
+    print("| --- | --- | ---: | ---: | ---: | ---: |")
+    for label in presets:
+        cfg = preset_config(label)
+        r_in = cfg.container.diameter / 2
+        for nt in targets:
+            for tt in target_types:
+                sc = build_scene(cfg, (), nt, tt)
+                m, d = sc.model, mujoco.MjData(sc.model)
+                mon = HealthMonitor(sc)
+                geoms = np.flatnonzero(np.isin(m.geom_bodyid, sc.target_bodies.ravel()))
+                stem = np.isin(geoms, m.body_geomadr[sc.target_bodies.ravel()])
+                out = []
+                for seed in range(seeds):
+                    d.qpos[: sc.n_target_qpos] = place_targets(sc, np.random.default_rng(seed))
+                    mujoco.mj_forward(m, d)
+                    mon.begin(d, "placed")
+                    h = mon.end(d)
+                    p = d.geom_xpos[geoms]
+                    ax = d.geom_xmat[geoms].reshape(-1, 3, 3)[:, :, 2] * m.geom_size[geoms, 1:2]
+                    ends = np.stack([p - ax, p + ax], 1)
+                    reach = np.hypot(ends[..., 0], ends[..., 1]).max(axis=1) + m.geom_size[geoms, 0] - r_in
+                    wall = sum(any(mon.geom_label(g).startswith("stave") for g in (d.contact.geom1[k], d.contact.geom2[k]))
+                               for k in range(d.ncon))
+                    out.append((reach[stem].max(), reach.max(), h.geometric_penetration_ratio, wall))
+                o = np.array(out)
+                rows.append(dict(preset=label, n_targets=nt, target_type=tt, stem_reach=o[:, 0].max(),
+                                 reach=o[:, 1].max(), geometric=o[:, 2].max(), wall_contacts=o[:, 3].mean()))
+                print(f"| {label} | {nt} {tt} | {1e3 * o[:, 0].max():+.2f} | {1e3 * o[:, 1].max():+.2f} | "
+                      f"{o[:, 2].max():.2f} | {o[:, 3].mean():.0f} |", flush=True)
+    return rows
 
 
 def audit(presets, cache_dir) -> list:
@@ -127,9 +175,13 @@ def main(argv=None):
     ap.add_argument("--target-types", nargs="+", default=["spiky", "non-spiky"])
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--audit", metavar="DIR", help="judge the piles cached in DIR instead of making piles")
+    ap.add_argument("--placed", action="store_true", help="judge the pour's placed strands instead of making piles")
     a = ap.parse_args(argv)
     if a.audit:
         audit(a.presets, a.audit)
+        return
+    if a.placed:
+        placed(a.presets, a.targets, a.seeds, a.target_types)
         return
     rows = pile_table(a.presets, a.targets, a.seeds, a.target_types, a.cache_dir)
     print("\n| preset | targets | piles | healthy | with a threaded strand at the end |")

@@ -287,7 +287,7 @@ def test_step_profile_times_saved_states_of_the_same_scene_only(tmp_path, capsys
     np.savez(tmp_path / "h.npz", **d)
     main(base + ["--load-states", str(tmp_path / "h.npz")])
     assert set(map(tuple, table(capsys.readouterr().out).values())) == {tuple(saved["hold"])}
-    assert saved["drop"] != saved["hold"]
+    assert len(set(map(tuple, saved.values()))) > 1  # the phases' own states differ (so the swap shows)
     with pytest.raises(SystemExit, match="states of another scene"):
         main(["--preset", "fast", "--nt", "3", "--ng", "5", "--steps", "2", "--load-states", str(states)])
 
@@ -407,15 +407,55 @@ def test_pile_health_prints_a_row_a_pile_with_the_threaded_strands_per_phase(cap
           "--target-types", "non-spiky"])
     out = capsys.readouterr().out
     rows = [ln.split("|")[1:-1] for ln in out.splitlines() if ln.startswith("| fast") and "non-spiky |" in ln]
-    piles = [r for r in rows if len(r) == 8]
+    piles = [r for r in rows if len(r) == 9]
     assert [(r[0].strip(), r[2].strip()) for r in piles] == [("fast", "0"), ("fast", "1"),
                                                             ("fast:container.strand_wall_thickness=0.004", "0"),
                                                             ("fast:container.strand_wall_thickness=0.004", "1")]
     for r in piles:
         assert r[3].strip() in ("True", "False") and len(r[5].split("/")) == 3  # pour, shake, settle
         assert all(p.split()[0] in ("pour", "shake", "settle") for p in r[7].split(", "))
+        assert all(p.split()[0] in ("pour", "shake", "settle") for p in r[8].split(", "))  # the geometric reading
     summary = [r for r in rows if len(r) == 5]
     assert [r[2].strip() for r in summary] == ["2", "2"]
+
+
+def test_pile_health_audit_finds_a_strand_embedded_in_the_wall(tmp_path, capsys):
+    """``--audit`` judges cached piles in their final state: a clean pile has no embedded strand;
+    the same file with strand 0's root link moved to a wall stave's mid-plane has one."""
+    import mujoco
+    from pile_health import audit, embedded_strands
+
+    from tangle_gym.world import World, build_scene, default_config
+
+    cfg = default_config("fast")
+    pile = World(cfg, cache_dir=tmp_path).pile(0, "non-spiky", 3)
+    assert embedded_strands(cfg, pile)[0].size == 0
+    (path,) = tmp_path.glob("pile-*.npz")
+    sc = build_scene(cfg, (), 3, "non-spiky")
+    m = sc.model
+    root = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
+            and m.jnt_bodyid[j] in sc.target_bodies[0]][0]
+    a = m.jnt_qposadr[root]
+    with np.load(path) as z:
+        files = {k: z[k] for k in z.files}
+    t = cfg.container.strand_wall_thickness
+    # the root link along y (tangent to stave 0), its stem's centre line at the stave's mid-plane
+    files["qpos"][a:a + 7] = [cfg.container.diameter / 2 + t / 2, -0.005, 0.02, np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]
+    np.savez(path, **files)
+    rows = audit(["fast"], tmp_path)
+    assert [(r["n_targets"], r["target_type"], r["seed"], r["embedded"]) for r in rows] == [(3, "non-spiky", 0, 1)]
+    assert rows[0]["deepest"] >= 0.99
+    assert "| fast | 3 non-spiky | 1 | 1 | 1.0, 1 | " in capsys.readouterr().out
+
+
+def test_pile_health_placed_reads_how_far_the_placed_strands_reach():
+    """``--placed``: the current placement keeps 50 spiky strands clear of the wall; the old one
+    ("tangent") starts spikes inside it, and the table says so."""
+    from pile_health import placed
+
+    new, old = placed(["fast", "fast:targets.arc_start=tangent"], [50], 1, ["spiky"])
+    assert new["reach"] < 0 and new["wall_contacts"] == 0
+    assert old["reach"] > 0.002 and old["wall_contacts"] > 0 and old["geometric"] > 0.9
 
 
 def test_packing_vs_error_pairs_seeds_skips_strand_knobs_and_resumes(tmp_path, capsys):

@@ -479,6 +479,63 @@ def test_the_geometric_penetration_reading_is_the_exact_capsule_box_depth():
         dataclasses.replace(CFG.health, penetration_depth="exact")
 
 
+@pytest.mark.parametrize("preset", ["fast", "default", "reference"])
+def test_placed_strands_start_clear_of_the_container_wall(preset):
+    """The pour's placed arcs ("chord") lie inside the container: every stem and spike of 50 and
+    of 200 strands clear of the inner face by at least 0.5 mm, no contact with a wall
+    stave, and every link a chord of its circle about the axis (its start and end points at the
+    same distance from the axis).  The old placement ("tangent") started strands inside the wall."""
+    from tangle_gym.world.protocol import place_targets
+
+    cfg = default_config(preset)
+    r_in = cfg.container.diameter / 2
+    for tt, n in (("spiky", 50), ("non-spiky", 50), ("spiky", 200)):
+        sc = build_scene(cfg, (), n, tt)
+        m, d = sc.model, mujoco.MjData(sc.model)
+        caps = np.flatnonzero(np.isin(m.geom_bodyid, sc.target_bodies.ravel()))
+        for seed in range(3):
+            d.qpos[: sc.n_target_qpos] = place_targets(sc, np.random.default_rng(seed))
+            mujoco.mj_forward(m, d)
+            p = d.geom_xpos[caps]
+            ax = d.geom_xmat[caps].reshape(-1, 3, 3)[:, :, 2] * m.geom_size[caps, 1:2]
+            ends = np.concatenate([p - ax, p + ax])
+            reach = np.hypot(ends[:, 0], ends[:, 1]) + np.tile(m.geom_size[caps, 0], 2)
+            assert reach.max() < r_in - 0.0005, (preset, tt, n, seed, reach.max() - r_in)
+            labels = [HealthMonitor(sc).geom_label(g) for k in range(d.ncon)
+                      for g in (d.contact.geom1[k], d.contact.geom2[k])]
+            assert not any(lb.startswith("stave") for lb in labels), (preset, tt, seed)
+            stems = m.body_geomadr[sc.target_bodies]  # (N_t, n_links): each link's stem
+            a = d.geom_xpos[stems] - d.geom_xmat[stems].reshape(*stems.shape, 3, 3)[..., 2] * m.geom_size[stems, 1:2]
+            b = d.geom_xpos[stems] + d.geom_xmat[stems].reshape(*stems.shape, 3, 3)[..., 2] * m.geom_size[stems, 1:2]
+            ra, rb = np.hypot(a[..., 0], a[..., 1]), np.hypot(b[..., 0], b[..., 1])
+            assert np.abs(ra - rb).max() < 2e-4  # chords (pitch waviness aside); tangent: up to ~4 mm
+    old = cfg.replace(targets=dataclasses.replace(cfg.targets, arc_start="tangent"))
+    sc = build_scene(old, (), 50, "spiky")
+    d = mujoco.MjData(sc.model)
+    d.qpos[: sc.n_target_qpos] = place_targets(sc, np.random.default_rng(0))
+    mujoco.mj_forward(sc.model, d)
+    mon = HealthMonitor(sc)
+    labels = [mon.geom_label(g) for k in range(d.ncon) for g in (d.contact.geom1[k], d.contact.geom2[k])]
+    assert any(lb.startswith("stave") for lb in labels)  # the old placement: spikes in the wall
+
+
+@pytest.mark.slow
+def test_the_largest_target_scene_of_every_preset_builds():
+    """400 strands (the most ``make_pile`` takes) at ``reference``'s 20 links: MuJoCo's own arena
+    size, quadratic in the degrees of freedom, asked for about 27 GB and the compile failed
+    ("Could not allocate memory"); the scene sets 64 MB + 100 kB a body instead."""
+    from tangle_gym.world.protocol import place_targets
+
+    for preset in ("reference", "fast"):
+        cfg = default_config(preset)
+        sc = build_scene(cfg, (), 400, "non-spiky")
+        assert sc.model.narena == int(64e6 + 1e5 * 400 * cfg.targets.n_links)
+        d = mujoco.MjData(sc.model)
+        d.qpos[: sc.n_target_qpos] = place_targets(sc, np.random.default_rng(0))  # as a pour starts
+        mujoco.mj_step(sc.model, d)
+        assert not d.warning[int(mujoco.mjtWarning.mjWARN_CNSTRFULL)].number and np.isfinite(d.qacc).all()
+
+
 def test_pile_generation_vectorised_and_cached(tmp_path):
     w = World("fast", cache_dir=tmp_path)
     p1 = w.pile(0, "non-spiky", 6)
@@ -646,12 +703,12 @@ def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_mod
     params = PickParams(GrainSpec(4), grain_count=15)
     w_on, w_off = World(on), World(off)
     pile = w_off.pile(0, "spiky", 12)
-    r_off = w_off.pick(pile, params, seed=4)
+    r_off = w_off.pick(pile, params, seed=1)  # 8 of the 12 frozen, 4 picked (the "chord" pile, session 17)
     pile_on = dataclasses.replace(pile, key=on.pile_key(12, "spiky", 0))
     scene = w_on.scene(pile_on, params)
     contype, body_contype = scene.model.geom_contype.copy(), scene.model.body_contype.copy()
-    r_on = w_on.pick(pile_on, params, seed=4)
-    assert r_on.left_behind.sum() >= 3  # the test would pass vacuously if nothing froze
+    r_on = w_on.pick(pile_on, params, seed=1)
+    assert r_on.left_behind.sum() >= 3 and r_on.picked.any()  # the test would pass vacuously if nothing froze
     assert not (r_on.left_behind & r_on.picked).any()
     assert (r_on.target_link_pos[r_on.left_behind][..., 2].min(axis=1) < on.container.height).all()
     np.testing.assert_array_equal(r_on.picked, r_off.picked)
@@ -746,15 +803,22 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
         return ref.replace(**{sub: dataclasses.replace(getattr(ref, sub), **{name: value})})
 
     def other(v):
-        if isinstance(v, str):  # the one string knob, HealthConfig.penetration_depth
-            return {"contact": "geometry"}[v]
+        if isinstance(v, str):  # the string knobs: HealthConfig.penetration_depth, TargetConfig.arc_start
+            return {"contact": "geometry", "tangent": "chord", "chord": "tangent"}[v]
         return 7 if v is None else (not v) if isinstance(v, bool) else 2 * v + 1
 
+    # knobs whose neutral (old) value the presets left on purpose (a fix): the old value must
+    # still give the old keys, and the new one others
+    adopted = {("targets", "arc_start"): "chord"}
     for (sub, name), neutral in C._KEY_NEUTRAL.items():
         if (sub, name) in C._NOT_IN_SETTLE:
             continue
-        assert getattr(getattr(ref, sub), name) == neutral
-        used = changed(sub, name, other(0.004 if neutral is None and sub == "container" else neutral))
+        if (sub, name) in adopted:
+            assert getattr(getattr(ref, sub), name) == adopted[sub, name]
+            used = changed(sub, name, neutral)
+        else:
+            assert getattr(getattr(ref, sub), name) == neutral
+            used = changed(sub, name, other(0.004 if neutral is None and sub == "container" else neutral))
         assert used.key() != ref.key() and used.pile_key(50, "spiky", 0) != ref.pile_key(50, "spiky", 0), (sub, name)
         # pile-only fields stay out of the granular runs' key
         assert (used.settle_key() == ref.settle_key()) == ((sub, name) in C._PILE_ONLY), (sub, name)
@@ -768,7 +832,12 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
     # one of them on purpose, and then its pin moves with it
     if (C.SETTLE_PHYSICS, C.PICK_PHYSICS, C.RECORDED_MUJOCO) == ("0.2.0", "0.3.0", mujoco.__version__):
         assert ref.settle_key() == "349df957feac6f41de30"
-        assert ref.key() == "068640f9cef1f57da880"
+        # pick physics 0.3.0's key of the piles poured until session 17 ("tangent"), still
+        # reachable, and that of the "chord" pour since
+        assert changed("targets", "arc_start", "tangent").key() == "068640f9cef1f57da880"
+        assert ref.key() == "555eb23d01368b6445bd"
+    with pytest.raises(ValueError, match="arc_start"):
+        dataclasses.replace(CFG.targets, arc_start="tangential")
     with pytest.raises(ValueError):
         dataclasses.replace(CFG.solver, settle_iterations=0)
     with pytest.raises(ValueError, match="impact_iterations"):

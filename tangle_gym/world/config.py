@@ -204,6 +204,15 @@ class TargetConfig:
     #: spiky stems: a little wider curl, so that the spikes of one turn clear the next
     spiky_curl_radius: float = 0.012
     curl_spread: float = 0.25
+    #: how a poured strand's placed arc starts (:func:`tangle_gym.world.protocol.place_targets`):
+    #: "chord", every link a chord of the circle of radius R about the container's axis; "tangent"
+    #: (until session 17), the first link along the circle's tangent, which puts the links on a
+    #: circle offset by R sin(theta / 2) (theta the turn per link: 5 mm at 10 links, 6.2 mm at 8),
+    #: so that the outer ring's strands started inside the wall (stems up to 1.7 mm, spikes 4.8
+    #: mm past the inner face at ``fast``) and ``default`` settled a spike of about 2 strands in
+    #: 50 at a wall stave's mid-plane (benchmarks/pile_health.py --audit).  Every preset pours
+    #: "chord" since session 17; "tangent" reproduces the piles and rows recorded before
+    arc_start: str = "chord"
 
     def __post_init__(self):
         _check_positive(self, "length", "thickness", "density", "bending_stiffness", "spiky_bending_stiffness",
@@ -220,6 +229,8 @@ class TargetConfig:
                 raise ValueError(f"TargetConfig.{n} must be >= 0 and finite, got {v!r}")
         if not (0 <= self.curl_spread < 1):
             raise ValueError(f"curl_spread must be in [0, 1), got {self.curl_spread!r}")
+        if self.arc_start not in ("chord", "tangent"):
+            raise ValueError(f"arc_start must be 'chord' or 'tangent', got {self.arc_start!r}")
 
     @property
     def link_length(self) -> float:
@@ -401,7 +412,7 @@ _NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_
 
 #: Fields that act only in scenes with targets: hashed into pile keys (and pick keys), pinned at
 #: these values in the settle key of the granular experiments, whose scenes hold no targets
-_PILE_ONLY = {("container", "strand_wall_thickness"): None}
+_PILE_ONLY = {("container", "strand_wall_thickness"): None, ("targets", "arc_start"): "tangent"}
 
 #: Fields added after their configs' results were recorded, with the value that reproduces the
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
@@ -409,7 +420,8 @@ _PILE_ONLY = {("container", "strand_wall_thickness"): None}
 _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None,
                 ("container", "strand_wall_thickness"): None,
                 ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0,
-                ("protocol", "drop_in_layers"): False, ("health", "penetration_depth"): "contact"}
+                ("protocol", "drop_in_layers"): False, ("health", "penetration_depth"): "contact",
+                ("targets", "arc_start"): "tangent"}
 
 
 @dataclass(frozen=True)

@@ -191,8 +191,11 @@ def place_targets(scene: Scene, rng: np.random.Generator, z0: float = 0.004) -> 
     spacing = 3.0 * cfg.targets.thickness + spikes  # layers clear of each other, spikes included
     z = z0 + layer * spacing
     start = np.column_stack([R * np.cos(alpha), R * np.sin(alpha), z])
-    psi = alpha + sense * np.pi / 2
     theta = sense * 2 * np.arcsin(np.clip(l / (2 * R), -1, 1))  # chord turn angle
+    # the first link's heading: half a turn past the tangent makes every link a chord of the
+    # circle about the axis ("chord"); along the tangent ("tangent", until session 17) the
+    # links lie on a circle offset by R sin(theta / 2), partly inside the wall
+    psi = alpha + sense * np.pi / 2 + (theta / 2 if cfg.targets.arc_start == "chord" else 0.0)
     pitch = rng.normal(0, 0.005, (n, nl - 1))
     # link j's world orientation (x along the strand) and start point along the arc
     turn = Rotation.from_euler("zy", np.stack([np.repeat(theta[:, None], nl - 1, 1), pitch], -1).reshape(-1, 2))

@@ -409,6 +409,14 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
         # a bead grain lying on a wall makes a contact per sphere: MuJoCo's default arena (16 MB
         # here) overflowed (mjWARN_CNSTRFULL) with 10 type-4 bead grains on a floor (measured)
         spec.memory = int(min(64e6 + 40e3 * n_beads, 1.5e9))
+    if n_targets:
+        # MuJoCo's own arena size grows with nv^2 (a dense bound): 15 GB of it for 300 reference
+        # strands, and 400 failed to compile ("Could not allocate memory"; session 17).  A pile
+        # uses about 3 kB a constraint row (8.7 MB for 100 fast strands at rest, 4.2 MB for 50
+        # default ones, data.maxuse_arena): 100 kB a body is 30x that, with 64 MB on top.  An
+        # overflow would be MuJoCo's mjWARN_CNSTRFULL, which the health report flags
+        bodies = int(n_targets) * cfg.targets.n_links + len(gb)
+        spec.memory = int(max(spec.memory, 64e6 + 1e5 * bodies))
 
     model = spec.compile()
     target_ids = np.array([[b.id for b in chain] for chain in tb], dtype=int).reshape(len(tb), cfg.targets.n_links)
