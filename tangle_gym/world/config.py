@@ -377,16 +377,16 @@ class HealthConfig:
     #: recorded row so far) or "geometry" (capsule-box depths from the geoms' poses,
     #: ``geometric_penetration_ratio``: exact under any MuJoCo).  Both are always reported
     penetration_depth: str = "contact"
-
-    def __post_init__(self):
-        _check_positive(self, "max_speed", "max_penetration_ratio", "world_half_width", "world_height")
-        if self.penetration_depth not in ("contact", "geometry"):
-            raise ValueError(f"penetration_depth must be 'contact' or 'geometry', got {self.penetration_depth!r}")
     #: m, the world box is |x|,|y| < this, -0.01 < z < world_height: the floor's drawn half-size
     #: (0.3 m until pick physics 0.3.0 flagged a grain that fell off the magnet, bounced off the
     #: rim and slid to rest 0.302 m out as escaped, in 3 grid picks)
     world_half_width: float = 0.5
     world_height: float = 0.6
+
+    def __post_init__(self):
+        _check_positive(self, "max_speed", "max_penetration_ratio", "world_half_width", "world_height")
+        if self.penetration_depth not in ("contact", "geometry"):
+            raise ValueError(f"penetration_depth must be 'contact' or 'geometry', got {self.penetration_depth!r}")
 
 
 #: The physics versions hashed into the keys (until 0.2.0 every key hashed the package version,

@@ -237,7 +237,9 @@ class HealthMonitor:
         two geoms' poses.  Every one, not only the deep ones: for a capsule through a box
         MuJoCo 4.0.1 can report a contact of almost no depth (a 1.5 mm bar through a 4 mm wall
         box read 0.005 for an exact 1.0; of 1,162 random bar poses 0.95 to 1.0 deep the reading was
-        0.45 short on average, never over; tests/test_world.py)."""
+        0.45 short on average, never over: an ad-hoc probe, session 17; the tests keep a bar
+        through the wall at 45 degrees, read 0.44 for 1.0).  Pairs MuJoCo's collision did not
+        report are not read (a bar through the wall radially made no contact at all)."""
         cap, box, size = self._capsule, self._box, self._size
         swap = box[g1] & cap[g2]
         c = np.where(swap, g2, g1)

@@ -412,8 +412,9 @@ def build_scene(cfg: WorldConfig, grain_specs=(), n_targets: int = 0, target_typ
     if n_targets:
         # MuJoCo's own arena size grows with nv^2 (a dense bound): 15 GB of it for 300 reference
         # strands, and 400 failed to compile ("Could not allocate memory"; session 17).  A pile
-        # uses about 3 kB a constraint row (8.7 MB for 100 fast strands at rest, 4.2 MB for 50
-        # default ones, data.maxuse_arena): 100 kB a body is 30x that, with 64 MB on top.  An
+        # uses about 3 kB a constraint row (data.maxuse_arena over pour, shake and settle: 8.7 MB
+        # for 100 fast strands, 4.2 MB for 50 default ones): 100 kB a body is 30x that, with 64 MB
+        # on top; the same piles bit for bit.  An
         # overflow would be MuJoCo's mjWARN_CNSTRFULL, which the health report flags
         bodies = int(n_targets) * cfg.targets.n_links + len(gb)
         spec.memory = int(max(spec.memory, 64e6 + 1e5 * bodies))
