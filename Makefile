@@ -12,11 +12,12 @@ setup:
 	$(BIN)/python -m pip install -q torch==2.13.0
 	$(BIN)/python -m pip install -q -e ".[dev]"
 
+# two worker processes (pytest-xdist), one a core of the 2-core CI machine: 6.5 min instead of 12
 test:
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest -q
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest -q -n 2 --dist worksteal
 
 test-fast:
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest -q -m "not slow"
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest -q -n 2 --dist worksteal -m "not slow"
 
 demo:
 	$(BIN)/tangle-gym demo --episodes 3
