@@ -81,18 +81,12 @@ def embedded_strands(cfg, pile) -> tuple:
     data = mujoco.MjData(sc.model)
     data.qpos[: pile.qpos.size] = pile.qpos
     mujoco.mj_forward(sc.model, data)
-    n = data.ncon
-    if not n:
+    if not data.ncon:
         return np.zeros(0, int), 0.0
-    mon = HealthMonitor(sc)
-    c = data.contact
-    g1, g2, dist = c.geom1[:n], c.geom2[:n], c.dist[:n]
-    ratio = -dist / (mon.half_thickness[g1] + mon.half_thickness[g2])
-    geo = mon._geometric_ratio(data, g1, g2, dist, ratio)
+    g1, g2, _, geo, capsule_box = HealthMonitor(sc).contact_ratios(data)
     strand_of = np.full(sc.model.nbody, -1)
     strand_of[sc.target_bodies] = np.arange(pile.n_targets)[:, None]
-    cap, box = mon._capsule, mon._box
-    deep = (geo >= 0.99) & ((cap[g1] & box[g2]) | (box[g1] & cap[g2]))
+    deep = (geo >= 0.99) & capsule_box
     owners = np.concatenate([strand_of[sc.model.geom_bodyid[g1[deep]]], strand_of[sc.model.geom_bodyid[g2[deep]]]])
     return np.unique(owners[owners >= 0]), float(geo.max())
 

@@ -220,21 +220,33 @@ class HealthMonitor:
             pen = float(-d.min())
             if np.isfinite(pen):
                 p.max_penetration = max(p.max_penetration, pen)
-                h, g1, g2 = self.half_thickness, c.geom1[: data.ncon], c.geom2[: data.ncon]
-                r = -d / (h[g1] + h[g2])
+                g1, g2, r, rg, _ = self.contact_ratios(data)
                 i = int(np.argmax(r))
                 if r[i] > p.max_penetration_ratio:
                     p.max_penetration_ratio = float(r[i])
                     self._deepest = (int(g1[i]), int(g2[i]))
-                rg = self._geometric_ratio(data, g1, g2, d, r)
                 i = int(np.argmax(rg))
                 if rg[i] > p.geometric_penetration_ratio:
                     p.geometric_penetration_ratio = float(rg[i])
                     self._geo_deepest = (int(g1[i]), int(g2[i]))
 
-    def _geometric_ratio(self, data, g1, g2, dist, ratio) -> np.ndarray:
-        """The contacts' penetration ratios with every capsule-box contact's depth read from the
-        two geoms' poses.  Every one, not only the deep ones: for a capsule through a box
+    def contact_ratios(self, data) -> tuple:
+        """(geom1, geom2, ratio, geometric, capsule_box), (ncon,) each, of ``data``'s contacts:
+        the penetration as a fraction of the two geoms' half-thicknesses by MuJoCo's contact depth
+        and by the geometric reading, and which contacts are capsule-box pairs (the ones the
+        geometric reading reads from the poses)."""
+        n = data.ncon
+        c = data.contact
+        g1, g2, dist = c.geom1[:n], c.geom2[:n], c.dist[:n]
+        h = self.half_thickness
+        ratio = -dist / (h[g1] + h[g2])
+        geometric, capsule_box = self._geometric_ratio(data, g1, g2, ratio)
+        return g1, g2, ratio, geometric, capsule_box
+
+    def _geometric_ratio(self, data, g1, g2, ratio) -> tuple:
+        """(ratios, capsule_box): the contacts' penetration ratios with every capsule-box contact's
+        depth read from the two geoms' poses, and the mask of those contacts.  Every one, not only
+        the deep ones: for a capsule through a box
         MuJoCo 4.0.1 can report a contact of almost no depth (a 1.5 mm bar through a 4 mm wall
         box read 0.005 for an exact 1.0; of 1,162 random bar poses 0.95 to 1.0 deep the reading was
         0.45 short on average, never over: an ad-hoc probe, session 17; the tests keep a bar
@@ -244,9 +256,10 @@ class HealthMonitor:
         swap = box[g1] & cap[g2]
         c = np.where(swap, g2, g1)
         b = np.where(swap, g1, g2)
-        sel = np.flatnonzero(cap[c] & box[b])
+        capsule_box = cap[c] & box[b]
+        sel = np.flatnonzero(capsule_box)
         if not sel.size:
-            return ratio
+            return ratio, capsule_box
         c, b = c[sel], b[sel]
         rb = data.geom_xmat[b].reshape(-1, 3, 3)
         axis = data.geom_xmat[c].reshape(-1, 3, 3)[:, :, 2] * size[c, 1:2]  # half the segment
@@ -255,7 +268,7 @@ class HealthMonitor:
         depth = size[c, 0] - segment_box_distance(centre - axis, centre + axis, size[b])
         out = ratio.copy()
         out[sel] = depth / (self.half_thickness[c] + self.half_thickness[b])
-        return out
+        return out, capsule_box
 
     def end(self, data) -> PhaseHealth:
         p = self._phase
