@@ -27,6 +27,7 @@ before the report named the deepest pair (session 15) shows ``-`` for it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -133,12 +134,18 @@ def placed(presets, targets, seeds: int, target_types) -> list:
 
 
 def audit(presets, cache_dir) -> list:
-    """Judge every pile cached in ``cache_dir`` by one of ``presets`` (matched by key) in its final
-    state; print one summary row per (preset, target count, type) and return one dict a pile."""
+    """Judge every pile cached in ``cache_dir`` by one of ``presets`` (matched by key; a preset's
+    piles of the old placement too, labelled "(tangent)") in its final state; print one summary
+    row per (preset, target count, type) and return one dict a pile."""
     rows = []
     files = {f.name[len("pile-"):-len(".npz")]: f for f in Path(cache_dir).glob("pile-*.npz")}
+    configs = {}
     for label in presets:
         cfg = preset_config(label)
+        configs[label] = cfg
+        if cfg.targets.arc_start != "tangent":  # the same preset's piles poured before session 17
+            configs[f"{label} (tangent)"] = cfg.replace(targets=dataclasses.replace(cfg.targets, arc_start="tangent"))
+    for label, cfg in configs.items():
         world = World(cfg, cache_dir=cache_dir)
         for key in sorted(files):
             with np.load(files[key]) as z:

@@ -1,4 +1,5 @@
 """The benchmark scripts' own logic (not their timings): preset variants and the Pareto join."""
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -446,6 +447,12 @@ def test_pile_health_audit_finds_a_strand_embedded_in_the_wall(tmp_path, capsys)
     assert [(r["n_targets"], r["target_type"], r["seed"], r["embedded"]) for r in rows] == [(3, "non-spiky", 0, 1)]
     assert rows[0]["deepest"] >= 0.99
     assert "| fast | 3 non-spiky | 1 | 1 | 1.0, 1 | " in capsys.readouterr().out
+    # a pile the preset poured before session 17 (the old placement) is judged too, and labelled so
+    old = cfg.replace(targets=dataclasses.replace(cfg.targets, arc_start="tangent"))
+    World(old, cache_dir=tmp_path).pile(1, "non-spiky", 3)
+    rows = audit(["fast"], tmp_path)
+    assert sorted((r["preset"], r["seed"]) for r in rows) == [("fast", 0), ("fast (tangent)", 1)]
+    assert "| fast (tangent) | 3 non-spiky | 1 |" in capsys.readouterr().out
 
 
 def test_pile_health_placed_reads_how_far_the_placed_strands_reach():
