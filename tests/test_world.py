@@ -791,7 +791,7 @@ def test_strand_wall_thickness_acts_on_scenes_with_targets_and_their_keys_only()
         dataclasses.replace(fast.container, strand_wall_thickness=0.0)
 
 
-def test_config_fields_at_their_neutral_value_leave_the_key_alone():
+def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
     """Knobs added after results were recorded enter the keys only when used, so that the
     reference preset's cached piles and result rows stay valid (and stay apart from users');
     pick-only knobs never enter the settle key (piles, granular runs)."""
@@ -809,7 +809,7 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
 
     # knobs whose neutral (old) value the presets left on purpose (a fix): the old value must
     # still give the old keys, and the new one others
-    adopted = {("targets", "arc_start"): "chord"}
+    adopted = {("targets", "arc_start"): "chord", ("health", "penetration_depth"): "geometry"}
     for (sub, name), neutral in C._KEY_NEUTRAL.items():
         if (sub, name) in C._NOT_IN_SETTLE:
             continue
@@ -830,12 +830,18 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone():
     # the settle key the reference piles and every granular row were recorded with (until 0.2.0
     # the one key of everything), and the pick key of pick physics 0.3.0; a physics bump moves
     # one of them on purpose, and then its pin moves with it
-    if (C.SETTLE_PHYSICS, C.PICK_PHYSICS, C.RECORDED_MUJOCO) == ("0.2.0", "0.3.0", mujoco.__version__):
-        assert ref.settle_key() == "349df957feac6f41de30"
-        # pick physics 0.3.0's key of the piles poured until session 17 ("tangent"), still
-        # reachable, and that of the "chord" pour since
-        assert changed("targets", "arc_start", "tangent").key() == "068640f9cef1f57da880"
-        assert ref.key() == "555eb23d01368b6445bd"
+    if (C.SETTLE_PHYSICS, C.PICK_PHYSICS, C.RECORDED_MUJOCO) == ("0.2.0", "0.3.0", "4.0.1"):
+        old = ref.replace(health=dataclasses.replace(ref.health, penetration_depth="contact"))
+        with monkeypatch.context() as mp:  # the keys every row of MuJoCo 4.0.1 carries, still reachable
+            mp.setattr(C.mujoco, "__version__", "4.0.1")
+            assert old.settle_key() == "349df957feac6f41de30"
+            # pick physics 0.3.0's key of the piles poured until session 17 ("tangent") and that
+            # of the "chord" pour of session 17
+            assert old.replace(targets=dataclasses.replace(old.targets, arc_start="tangent")).key() == "068640f9cef1f57da880"
+            assert old.key() == "555eb23d01368b6445bd"
+            # the pinned MuJoCo's (4.1.0, session 18), with the geometric penetration alarm
+            mp.setattr(C.mujoco, "__version__", "4.1.0")
+            assert (ref.settle_key(), ref.key()) == ("58db103480b64ddbc886", "3c0f36d1c4596d0d011f")
     with pytest.raises(ValueError, match="arc_start"):
         dataclasses.replace(CFG.targets, arc_start="tangential")
     with pytest.raises(ValueError):

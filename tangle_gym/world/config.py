@@ -373,10 +373,12 @@ class HealthConfig:
     #: 4.1.0 reports capsule-box depths up to 1.8x it (a spike deep in a wall box) and so
     #: flags spiky pours that 4.0.1 reads at 0.82 to 0.98 (benchmarks/mujoco_version_probe.py)
     max_penetration_ratio: float = 0.99
-    #: what the alarm reads: "contact" (MuJoCo's contact depths, ``max_penetration_ratio``; every
-    #: recorded row so far) or "geometry" (capsule-box depths from the geoms' poses,
-    #: ``geometric_penetration_ratio``: exact under any MuJoCo).  Both are always reported
-    penetration_depth: str = "contact"
+    #: what the alarm reads: "geometry" (capsule-box depths from the geoms' poses,
+    #: ``geometric_penetration_ratio``: exact under any MuJoCo; every preset since session 18, with
+    #: MuJoCo 4.1.0, whose contact depths over-read deep capsule-box contacts) or "contact"
+    #: (MuJoCo's contact depths, ``max_penetration_ratio``; every row of sessions 2 to 17, which it
+    #: keeps the keys of).  Both are always reported
+    penetration_depth: str = "geometry"
     #: m, the world box is |x|,|y| < this, -0.01 < z < world_height: the floor's drawn half-size
     #: (0.3 m until pick physics 0.3.0 flagged a grain that fell off the magnet, bounced off the
     #: rim and slid to rest 0.302 m out as escaped, in 3 grid picks)
@@ -398,10 +400,12 @@ class HealthConfig:
 SETTLE_PHYSICS = "0.2.0"
 PICK_PHYSICS = "0.3.0"
 
-#: The MuJoCo every cached pile and result row so far was simulated with.  Another MuJoCo
-#: simulates the same config otherwise (4.1.0 picked other counts of the same seeds and flagged
-#: spiky fast pours, docs/performance.md), so its version enters both keys: a cache or a row of one version is
-#: never reused by another.  At this version it is left out, so that the recorded keys stand.
+#: The MuJoCo every cached pile and result row of sessions 2 to 17 was simulated with.  Another
+#: MuJoCo simulates the same config otherwise (4.1.0 picked other counts of the same seeds,
+#: docs/performance.md), so its version enters both keys: a cache or a row of one version is
+#: never reused by another.  At this version it is left out, so that the recorded keys stand
+#: (pyproject.toml pins 4.1.0 since session 18: its keys carry "+mujoco4.1.0").  Never change it:
+#: a new value would give the new version's piles the old version's keys.
 RECORDED_MUJOCO = "4.0.1"
 
 #: Fields that cannot change a settled pile or a granular run (they act in the pick, or only
