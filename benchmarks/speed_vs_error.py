@@ -269,6 +269,7 @@ def _plot(summary, path):
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
+    plt.close(fig)  # a long-running caller would keep every figure open
     print(f"plot: {path}")
 
 

@@ -7,6 +7,14 @@ from tangle_gym.experiments.fitting import compare_table, fit_exponential, fit_p
 from tangle_gym.world import default_config
 
 
+
+def _open_figures() -> set:
+    """matplotlib's open figures: an experiment's run closes the figure it saved (a long-running
+    caller, the grid's resumes or a notebook, would keep every one open)."""
+    import matplotlib.pyplot as plt
+
+    return set(plt.get_fignums())
+
 def test_fits_recover_known_constants_from_noisy_synthetic_data():
     rng = np.random.default_rng(0)
     x = np.repeat(np.arange(5.0), 20)
@@ -29,6 +37,7 @@ def test_packing_quick_mode_outputs(tmp_path):
     from tangle_gym.experiments import packing
 
     out = tmp_path / "packing"
+    figs = _open_figures()
     assert packing.main(["--quick", "--replicas", "1", "--preset", "fast", "--sweeps", "types", "--out", str(out)]) == 0
     with open(out / "packing.csv") as f:
         rows = list(csv.DictReader(f))
@@ -39,7 +48,7 @@ def test_packing_quick_mode_outputs(tmp_path):
     assert all(0.02 < v < 0.7 for v in pf.values()), pf
     assert pf[0] > pf[4]  # the paper's trend: complex grains pack loosely
     assert all(int(r["n_segments"]) <= 200 for r in rows)
-    assert (out / "packing.png").stat().st_size > 1000
+    assert (out / "packing.png").stat().st_size > 1000 and _open_figures() <= figs
     # resumes: a second run computes nothing new and keeps the rows
     assert packing.main(["--quick", "--replicas", "1", "--preset", "fast", "--sweeps", "types", "--out", str(out)]) == 0
     with open(out / "packing.csv") as f:
@@ -80,6 +89,7 @@ def test_entanglement_quick_mode_outputs(tmp_path):
     from tangle_gym.experiments import entanglement
 
     out = tmp_path / "ent"
+    figs = _open_figures()
     assert entanglement.main(["--quick", "--replicas", "1", "--preset", "fast", "--types", "1", "4",
                               "--out", str(out)]) == 0
     with open(out / "entanglement.csv") as f:
@@ -97,7 +107,7 @@ def test_entanglement_quick_mode_outputs(tmp_path):
     with open(out / "entanglement_time.csv") as f:
         series = list(csv.DictReader(f))
     assert {s["n_corners"] for s in series} == {"1", "4"} and all(float(s["t"]) >= 0 for s in series)
-    assert (out / "entanglement.png").stat().st_size > 1000
+    assert (out / "entanglement.png").stat().st_size > 1000 and _open_figures() <= figs
 
 
 def test_entanglement_replica_without_samples_counts_its_final_pile(monkeypatch, tmp_path):
@@ -128,6 +138,7 @@ def test_escape_r2_and_quick_mode_outputs(tmp_path):
     assert escape.linear_r2(t, np.minimum(t, 1.0)) < 0.5  # a burst that stops is not a constant rate
     assert escape.linear_r2(t, np.zeros_like(t)) == 0.0
     out = tmp_path / "esc"
+    figs = _open_figures()
     assert escape.main(["--quick", "--replicas", "1", "--preset", "fast", "--types", "0", "4", "--ratios", "2", "3",
                         "--out", str(out)]) == 0
     with open(out / "escape.csv") as f:
@@ -142,7 +153,7 @@ def test_escape_r2_and_quick_mode_outputs(tmp_path):
         series = list(csv.DictReader(f))
     n = [int(s["n_escaped"]) for s in series if s["n_corners"] == "0" and s["d_h_over_d_g"] == "3.0"]
     assert n == sorted(n) and n[0] == 0  # escaped grains only accumulate (they cannot climb back)
-    assert (out / "escape.png").stat().st_size > 1000
+    assert (out / "escape.png").stat().st_size > 1000 and _open_figures() <= figs
 
 
 def test_granular_experiments_pour_in_batches_by_default(tmp_path, monkeypatch):
@@ -230,6 +241,7 @@ def test_picking_grid_quick_local_resumes(tmp_path):
     from tangle_gym.experiments import picking_grid
 
     out = tmp_path / "grid"
+    figs = _open_figures()
     assert picking_grid.main(GRID + ["--out", str(out)]) == 0
     with open(out / "picking_grid.csv") as f:
         rows = list(csv.DictReader(f))
@@ -244,7 +256,7 @@ def test_picking_grid_quick_local_resumes(tmp_path):
     with open(out / "picking_grid.csv") as f:
         rows2 = list(csv.DictReader(f))
     assert len(rows2) == 8 and rows2[:4] == rows
-    assert (out / "picking_grid.png").stat().st_size > 1000
+    assert (out / "picking_grid.png").stat().st_size > 1000 and _open_figures() <= figs
 
 
 def test_picking_grid_judges_its_piles_again_from_the_cache(tmp_path, capsys, monkeypatch):

@@ -128,6 +128,7 @@ def _plot(rows, series, fits, path):
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
+    plt.close(fig)  # a long-running caller would keep every figure open
     print(f"plot: {path}")
 
 

@@ -114,7 +114,9 @@ def report(rows, out: Path):
           "N_g > 0, N_t < 0; spiky above non-spiky except at N_t = 50):")
     for k, v in t.items():
         print(f"  {k}: {v:+.3f}" if np.isfinite(v) else f"  {k}: n/a (the factor or the ratio does not vary here)")
-    _plot(rows, out / "picking_grid.png")
+    fig = _plot(rows, out / "picking_grid.png")
+    if fig is not None:  # returned for the tests; a long-running caller would keep every figure open
+        pyplot().close(fig)
     return t
 
 
