@@ -949,15 +949,25 @@ def test_waiting_grains_collide_with_nothing_stay_put_and_get_their_contacts_bac
     np.testing.assert_array_equal(
         d.qpos[np.r_[sc.grain_qadr[1]:sc.grain_qadr[1] + 7, sc.grain_qadr[2]:sc.grain_qadr[2] + 7]], q_wait)
     w.release([1])
+    # placed as the drop places a released layer: a little above what landed before it (from its
+    # 40 mm a 1 ms step without the protocol's impact sub-steps let it reach 1.49 of the 1.5 mm)
+    d.qpos[sc.grain_qadr[1] + 2] = d.qpos[sc.grain_qadr[0] + 2] + 0.005
     w.snapshot(d)
     assert (m.geom_contype[geoms[1]] == contype[geoms[1]]).all()
     assert m.body_contype[sc.grain_body[1]] == body_contype[sc.grain_body[1]] and not m.body_contype[sc.grain_body[2]]
+    g0, g1 = set(geoms[0].tolist()), set(geoms[1].tolist())
+    touched, deepest = 0, 0.0  # steps with a contact between the two grains, and its deepest penetration
     for _ in range(400):
         w.hold(d)
         mujoco.mj_step(m, d)
+        c = d.contact[: d.ncon]
+        pair = [k for k in range(d.ncon) if {int(c.geom1[k]), int(c.geom2[k])} & g0 and {int(c.geom1[k]), int(c.geom2[k])} & g1]
+        touched += bool(pair)
+        deepest = max([deepest] + [-float(c.dist[k]) for k in pair])
     w.hold(d)
     z0, z1 = d.qpos[sc.grain_qadr[0] + 2], d.qpos[sc.grain_qadr[1] + 2]
     assert z1 > z0 + 0.5 * GrainSpec(1).thickness  # it landed on the first grain, not through it
+    assert touched > 100 and deepest < 0.5 * GrainSpec(1).thickness, (touched, deepest)
     assert d.qpos[sc.grain_qadr[2] + 2] == 0.06
     w.restore()
     np.testing.assert_array_equal(m.geom_contype, contype)

@@ -497,7 +497,11 @@ def _default() -> WorldConfig:
 def _fast() -> WorldConfig:
     return WorldConfig(
         preset="fast",
-        solver=SolverConfig(timestep=0.001, iterations=6),
+        # 10 PGS iterations since session 18 (6 before): with MuJoCo 4.1.0, 6 left a strand pair
+        # at a penetration of 0.99 to 1.00 (flagged) in 1 of 8 spiky pours and 2 of 28 picks at 50/50,
+        # and over-picked non-spiky targets by +0.27 +- 0.27 (24 episodes); 10 flagged none of 16
+        # piles and 48 picks, +0.04 +- 0.27, for about 10 % more a pick (docs/performance.md, "Session 18")
+        solver=SolverConfig(timestep=0.001, iterations=10),
         # 8 mm staves around the piles: at 4 mm 11 of 18 spiky piles threaded a strand through the
         # wall (session 14); the granular runs at fast keep 4 mm (and their rows)
         container=ContainerConfig(strand_wall_thickness=0.008),
