@@ -7,13 +7,13 @@ from tangle_gym.experiments.fitting import compare_table, fit_exponential, fit_p
 from tangle_gym.world import default_config
 
 
-
 def _open_figures() -> set:
     """matplotlib's open figures: an experiment's run closes the figure it saved (a long-running
     caller, the grid's resumes or a notebook, would keep every one open)."""
     import matplotlib.pyplot as plt
 
     return set(plt.get_fignums())
+
 
 def test_fits_recover_known_constants_from_noisy_synthetic_data():
     rng = np.random.default_rng(0)

@@ -370,8 +370,9 @@ class HealthConfig:
     #: 0.8 to 0.98 routinely at every preset (soft millimetre contacts); the report keeps the
     #: maximum (``max_penetration_ratio``) so that a user can apply a stricter bound.
     #: MuJoCo 4.0.1 caps a capsule-box depth there too (at radius + the box's half-size);
-    #: 4.1.0 reports capsule-box depths up to 1.8x it (a spike deep in a wall box) and so
-    #: flags spiky pours that 4.0.1 reads at 0.82 to 0.98 (benchmarks/mujoco_version_probe.py)
+    #: 4.1.0 reports capsule-box depths up to 1.8x it (a spike deep in a wall box), and by that
+    #: reading flagged spiky pours that 4.0.1 read at 0.82 to 0.98 (benchmarks/mujoco_version_probe.py):
+    #: hence ``penetration_depth`` below
     max_penetration_ratio: float = 0.99
     #: what the alarm reads: "geometry" (capsule-box depths from the geoms' poses,
     #: ``geometric_penetration_ratio``: exact under any MuJoCo; every preset since session 18, with
