@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
 from speed_vs_error import _pareto  # noqa: E402
 
-from tangle_gym.experiments.fitting import welch_diff  # noqa: E402
+from tangle_gym.experiments.fitting import save_figure, welch_diff  # noqa: E402
 from tangle_gym.experiments.runner import read_rows  # noqa: E402
 
 PRESETS = ("fast", "default", "reference")
@@ -123,10 +123,7 @@ def report(summary, plot=None):
         ax.set_title("Presets (squares) and one-knob variants, 50 spiky / 50 type-4", fontsize=9)
         ax.legend(fontsize=7)
         fig.tight_layout()
-        Path(plot).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(plot, dpi=120)
-        plt.close(fig)
-        print(f"plot: {plot}")
+        save_figure(fig, plot)
 
 
 def main(argv=None):

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tangle_gym.experiments.fitting import mean_ci, welch_diff
+from tangle_gym.experiments.fitting import mean_ci, save_figure, welch_diff
 from tangle_gym.experiments.runner import append_rows, read_rows
 from tangle_gym.geometry import GrainSpec
 from tangle_gym.world import PickParams, World, default_config
@@ -267,10 +267,7 @@ def _plot(summary, path):
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("Speed against error, one knob at a time from `reference` (squares: presets)", fontsize=9)
     fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)  # a long-running caller would keep every figure open
-    print(f"plot: {path}")
+    save_figure(fig, path)
 
 
 def main(argv=None):

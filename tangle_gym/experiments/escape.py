@@ -27,7 +27,7 @@ import numpy as np
 from ..geometry import GrainSpec
 from ..world import default_config
 from ..world.granular import hourglass_escape
-from .fitting import compare_table, fit_exponential, fit_power, pyplot
+from .fitting import compare_table, fit_exponential, fit_power, pyplot, save_figure
 from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, read_series
 from .runner import pour_batch_drop as batch_drop
 from .runner import run_key, same_runs, sources
@@ -154,10 +154,7 @@ def _plot(rows, series, sel, pts, fits, path):
     for a in ax:
         a.legend(fontsize=6)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)  # a long-running caller would keep every figure open
-    print(f"plot: {path}")
+    save_figure(fig, path)
 
 
 def main(argv=None) -> int:

@@ -87,3 +87,17 @@ def pyplot():
         print("matplotlib missing (pip install 'tangle-gym[plot]'): no plot", file=sys.stderr)
         return None
     return plt
+
+
+def save_figure(fig, path) -> None:
+    """Write ``fig`` to ``path`` (PNG, 120 dpi; folders made), close it and say where: a
+    long-running caller (the grid's resumes, a notebook) would otherwise keep every figure open."""
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    print(f"plot: {path}")

@@ -35,7 +35,7 @@ import numpy as np
 from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
-from .fitting import compare_table, fit_exponential, pyplot
+from .fitting import compare_table, fit_exponential, pyplot, save_figure
 from .runner import POUR_BATCH_DROP, add_pour_option, add_report_only, checked_config, collect, run_key, sources
 from .runner import pour_batch_drop as batch_drop
 
@@ -175,10 +175,7 @@ def _plot(rows, fit, path):
         ax.set_ylabel("packing fraction")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)  # a long-running caller would keep every figure open
-    print(f"plot: {path}")
+    save_figure(fig, path)
 
 
 def main(argv=None) -> int:

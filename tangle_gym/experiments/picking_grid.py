@@ -35,7 +35,7 @@ from scipy import stats
 
 from ..geometry import GrainSpec
 from ..world import PickParams, World, default_config
-from .fitting import mean_ci, pyplot
+from .fitting import mean_ci, pyplot, save_figure
 from .runner import _check_header, add_report_only, checked_config, collect, read_rows, sources
 
 #: config_key: a hash of the preset's physical constants (and the package version), so that a resumed
@@ -114,9 +114,7 @@ def report(rows, out: Path):
           "N_g > 0, N_t < 0; spiky above non-spiky except at N_t = 50):")
     for k, v in t.items():
         print(f"  {k}: {v:+.3f}" if np.isfinite(v) else f"  {k}: n/a (the factor or the ratio does not vary here)")
-    fig = _plot(rows, out / "picking_grid.png")
-    if fig is not None:  # returned for the tests; a long-running caller would keep every figure open
-        pyplot().close(fig)
+    _plot(rows, out / "picking_grid.png")
     return t
 
 
@@ -269,10 +267,8 @@ def _plot(rows, path):
     if len(ngs_all) > 1:
         axes[0][0].legend(fontsize=6)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    print(f"plot: {path}")
-    return fig
+    save_figure(fig, path)
+    return fig  # closed, still readable (the tests read its axes)
 
 
 def parser() -> argparse.ArgumentParser:
