@@ -32,6 +32,7 @@ from bench_world import preset_config  # noqa: E402
 
 from tangle_gym.geometry import GrainSpec  # noqa: E402
 from tangle_gym.world import PickParams, World  # noqa: E402
+from tangle_gym.world.scene import _SOLVERS  # noqa: E402
 
 T = mujoco.mjtTimer
 
@@ -116,6 +117,7 @@ def main(argv=None):
         print(f"{'':>9} contacts by pair: " + ", ".join(f"{p[0]}-{p[1]} {n}" for p, n in pairs.most_common()))
     if a.options:
         st = states["approach"]
+        _time(m, st, a.steps)  # warm-up: the first run from a state is slower (caches), which biased the baseline
         base = _time(m, st, a.steps)[0]
         print(f"\nsolver options from one approach state (ms/step; baseline {base:.2f}, same run):")
         D = mujoco.mjtDisableBit
@@ -126,11 +128,17 @@ def main(argv=None):
                  ("warm start off",
                   lambda mm: setattr(mm.opt, "disableflags", mm.opt.disableflags | int(D.mjDSBL_WARMSTART))),
                  ("Euler", lambda mm: setattr(mm.opt, "integrator", mujoco.mjtIntegrator.mjINT_EULER))]
+        # the primal solvers, which MuJoCo 4.1.0 sped up (SIMD, supernodes); the issue's figures for them
+        # (Newton about 1 s a step, CG NaN within 0.1 s) are of 4.0.1
+        for sol, its in (("Newton", (2, 5)), ("CG", (20, 50))):
+            opts += [(f"{sol} {k}", lambda mm, sol=sol, k=k: (setattr(mm.opt, "solver", _SOLVERS[sol]),
+                                                              setattr(mm.opt, "iterations", k))) for k in its]
         for name, f in opts:
             m2 = m.__copy__()
             f(m2)
-            ms = _time(m2, st, a.steps)[0]
-            print(f"  {name:>16}: {ms:6.2f}  ({ms / base:.2f}x)")
+            ms, d2, _ = _time(m2, st, a.steps)
+            bad = sum(w.number for w in d2.warning) + int(not np.isfinite(d2.qacc).all())
+            print(f"  {name:>16}: {ms:6.2f}  ({ms / base:.2f}x)" + (f"  {bad} warnings / NaN" if bad else ""))
         for n in (1, 2):
             ms = _time(m, st, a.steps, threads=n)[0]
             print(f"  {f'thread pool {n}':>16}: {ms:6.2f}  ({ms / base:.2f}x)")

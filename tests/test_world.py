@@ -11,7 +11,7 @@ from tangle_gym.world import (PRESETS, HealthMonitor, PickParams, World, build_s
 from tangle_gym.world.hard_cases import HARD_CASES, run_hard_case
 from tangle_gym.world.health import HealthReport, PhaseHealth
 from tangle_gym.world.scene import GRAIN, MAGNET, STATIC, TARGET, new_spec
-from tangle_gym.world.protocol import _grain_tops
+from tangle_gym.world.protocol import _grain_tops, _run
 
 CFG = default_config("fast")
 
@@ -419,6 +419,39 @@ def test_health_monitor_flags_bad_states():
     d.qpos[a] = np.nan
     mon.begin(d, "nan")
     assert mon.end(d).nan
+
+
+@pytest.mark.parametrize("bad", ["qvel", "qacc"])
+def test_a_diverged_phase_stops_and_the_later_phases_are_skipped(bad):
+    """MuJoCo resets the state by itself on a bad qvel or QACC and only logs a warning: the phase
+    stops at the next health sample, the run's later phases are not simulated (a reset state cost
+    minutes a pick), and the report says so."""
+    sc = build_scene(CFG, [GrainSpec(1)])
+    d = mujoco.MjData(sc.model)
+    a = sc.grain_qadr[0]
+    d.qpos[a:a + 4] = [0, 0, 0.01, 1]
+    mujoco.mj_forward(sc.model, d)
+    mon, rep = HealthMonitor(sc), HealthReport()
+    steps = []
+
+    def control(dd, t):
+        steps.append(t)
+        if len(steps) == 25:
+            if bad == "qvel":
+                dd.qvel[sc.grain_dadr[0]] = np.inf
+            else:
+                dd.xfrc_applied[sc.grain_body[0], 2] = 1e200  # an acceleration beyond MuJoCo's bound
+    t = _run(sc, d, mon, "drop", 1.0, rep, control=control)
+    assert t < 0.1 and len(steps) < 100  # stopped at the sample after the reset, not after 1,000 steps
+    assert _run(sc, d, mon, "lift", 1.0, rep, control=control) == 0.0 and len(steps) < 100
+    drop, lift = rep.phases
+    assert drop.stopped and drop.warnings and not drop.ok and lift.skipped and not lift.ok and not rep.ok
+    assert rep.problems[0].startswith("drop: mjWARN_BAD") and "stopped after" in rep.problems[0]
+    assert rep.problems[1] == "lift: skipped (an earlier phase diverged)"
+    # a healthy run is not stopped
+    d2, rep2 = mujoco.MjData(sc.model), HealthReport()
+    d2.qpos[a:a + 4] = [0, 0, 0.01, 1]
+    assert _run(sc, d2, HealthMonitor(sc), "drop", 0.1, rep2) == pytest.approx(0.1) and rep2.ok and not rep2.stopped
 
 
 def test_the_geometric_penetration_reading_is_the_exact_capsule_box_depth():

@@ -19,6 +19,8 @@ import numpy as np
 __all__ = ["PhaseHealth", "HealthReport", "HealthMonitor", "segment_box_distance"]
 
 _WARNING_NAMES = [w.name for w in sorted(mujoco.mjtWarning.__members__.values(), key=int) if w.name != "mjNWARNING"]
+#: the warnings on which MuJoCo resets the state by itself (and only logs)
+_RESETS = [int(getattr(mujoco.mjtWarning, f"mjWARN_BAD{x}")) for x in ("QPOS", "QVEL", "QACC")]
 
 
 def segment_box_distance(a: np.ndarray, b: np.ndarray, half: np.ndarray, iterations: int = 30) -> np.ndarray:
@@ -80,6 +82,13 @@ class PhaseHealth:
     #: (``max_penetration_ratio``) or "geometry" (``geometric_penetration_ratio``)
     penetration_reading: str = "contact"
     penetration_exceeded: bool = False
+    #: the phase was cut short where MuJoCo reset the state after a divergence (its bad qpos,
+    #: qvel or QACC warnings) or the state went NaN: what is left of the run is no longer its physics, and
+    #: stepping on cost minutes a pick (a reset piles every body at its origin; a CG pick at 4.1.0
+    #: ran over 8 minutes where it takes 6 s)
+    stopped: bool = False
+    #: not simulated: an earlier phase of the same run was stopped
+    skipped: bool = False
 
     @property
     def alarm_ratio(self) -> tuple:
@@ -91,7 +100,8 @@ class PhaseHealth:
     @property
     def ok(self) -> bool:
         return not (self.warnings or self.nan or self.speed_blowup or self.escaped or self.below_floor
-                    or self.grains_in_wall or self.targets_in_wall or self.penetration_exceeded)
+                    or self.grains_in_wall or self.targets_in_wall or self.penetration_exceeded
+                    or self.stopped or self.skipped)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -110,6 +120,11 @@ class HealthReport:
         return all(p.ok for p in self.phases)
 
     @property
+    def stopped(self) -> bool:
+        """A phase was cut short by a divergence (the later phases are skipped)."""
+        return any(p.stopped or p.skipped for p in self.phases)
+
+    @property
     def problems(self) -> list:
         """Human-readable list of what went wrong, empty when healthy."""
         out = []
@@ -118,6 +133,10 @@ class HealthReport:
                 continue
             bits = [f"{k} x{v}" for k, v in p.warnings.items()]
             bits += [n for n in ("nan", "speed_blowup") if getattr(p, n)]
+            if p.stopped:
+                bits.append(f"stopped after {p.steps} steps (diverged; the later phases are skipped)")
+            if p.skipped:
+                bits.append("skipped (an earlier phase diverged)")
             if p.penetration_exceeded:
                 ratio, pair = p.alarm_ratio
                 bits.append(f"penetration_exceeded ({ratio:.2f}: {pair or '?'}"
@@ -269,6 +288,19 @@ class HealthMonitor:
         out = ratio.copy()
         out[sel] = depth / (self.half_thickness[c] + self.half_thickness[b])
         return out, capsule_box
+
+    def diverged(self, data) -> bool:
+        """The running phase went NaN or MuJoCo reset the state (bad qpos, qvel or QACC) since
+        :meth:`begin`."""
+        return self._phase.nan or any(data.warning[i].number > self._warn0[i] for i in _RESETS)
+
+    def stop(self):
+        """Mark the running phase as cut short (see ``PhaseHealth.stopped``)."""
+        self._phase.stopped = True
+
+    def skipped(self, phase: str) -> PhaseHealth:
+        """The record of a phase not simulated because an earlier one was stopped."""
+        return PhaseHealth(phase, penetration_reading=self.cfg.penetration_depth, skipped=True)
 
     def end(self, data) -> PhaseHealth:
         p = self._phase

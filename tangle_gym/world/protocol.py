@@ -313,7 +313,15 @@ def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float
     simulated time.  ``control(data, t)`` runs before every step; the health monitor, the observer,
     ``until`` and ``fine_while`` every ``_SAMPLE_EVERY`` steps.  While ``fine_while(data)`` holds, the
     step and the contacts' time constant are divided by ``SolverConfig.impact_substeps`` (stiffer
-    contacts for impacts; see that field) and PGS runs ``SolverConfig.impact_iterations``."""
+    contacts for impacts; see that field) and PGS runs ``SolverConfig.impact_iterations``.
+
+    A divergence (NaN, or MuJoCo's reset of the state after a bad QACC, seen at a health sample)
+    stops the phase there (``PhaseHealth.stopped``), and every later ``_run`` of the same
+    ``report`` only records the phase as skipped: the run's result is reported unhealthy at once
+    instead of simulating a reset state for minutes."""
+    if report.stopped:
+        report.phases.append(monitor.skipped(phase))
+        return 0.0
     m = scene.model
     dt0 = m.opt.timestep
     sub = scene.cfg.solver.impact_substeps if fine_while is not None else 1
@@ -347,6 +355,9 @@ def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float
                 k += step
                 tick += step * per
             monitor.sample(data, _SAMPLE_EVERY)
+            if monitor.diverged(data):
+                monitor.stop()
+                break
             if observer is not None:
                 observer(phase, scene, data)
             if until is not None and tick * dt0 / sub >= min_time and until(data):
