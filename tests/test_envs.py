@@ -153,6 +153,31 @@ def test_bin_pick_pile_persists_and_shrinks():
     env.close()
 
 
+def test_bin_pick_pile_health_carries_every_earlier_pick(monkeypatch):
+    """The bin a later pick works on came out of the earlier picks: an unhealthy pick (here a
+    diverged, stopped one) marks every later pick of the episode unhealthy, not only itself."""
+    env = make("TangleBinPick-v0", target_type="spiky", max_picks=3, n_targets_range=(6, 6))
+    env.reset(seed=2)
+    world = env.unwrapped.world
+    real = world.pick
+    n0 = len(env.unwrapped._pile.health.phases)
+
+    def diverging(pile, params, seed, observer=None):
+        res = real(pile, params, seed, observer)
+        res.health.phases[0].stopped = True
+        return res
+
+    monkeypatch.setattr(world, "pick", diverging)
+    _, _, term, trunc, info = env.step(env.unwrapped.encode_action(0.1, 0, 2))  # bars: few targets leave
+    assert not info["health_ok"] and not term and not trunc
+    monkeypatch.setattr(world, "pick", real)
+    _, _, _, _, info = env.step(env.unwrapped.encode_action(0.1, 0, 2))
+    assert info["health"]["pick"]["ok"] and not info["health"]["pile"]["ok"] and not info["health_ok"]
+    phases = info["health"]["pile"]["phases"]
+    assert len(phases) > n0 and phases[n0]["stopped"]
+    env.close()
+
+
 def test_quota_reward_is_minus_miss():
     env = make("TanglePickQuota-v0", quota_range=(2, 4))
     obs, info = env.reset(seed=3)

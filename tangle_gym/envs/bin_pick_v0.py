@@ -31,7 +31,9 @@ class TangleBinPickEnv(PickEnvBase, EzPickle):
     steps.
 
     ## Info
-    As TanglePick-v0, plus ``targets_left`` and ``picks_done``.
+    As TanglePick-v0, plus ``targets_left`` and ``picks_done``.  The pile of a later pick is the
+    one the earlier picks left, so its health (``info["health"]["pile"]``, and ``health_ok``)
+    carries theirs: one unhealthy pick marks the rest of the episode unhealthy.
     """
 
     def __init__(self, max_picks: int = 5, **kwargs):
@@ -65,8 +67,8 @@ class TangleBinPickEnv(PickEnvBase, EzPickle):
         res, info = self._pick(action)
         self._picks += 1
         rest = remaining_pile(self.world.cfg, self._pile, res)
-        if rest is not None:
-            rest.health = self._pile.health
+        if rest is not None:  # the bin as this pick left it: its health is the pile's and every pick's since
+            rest.health = self._pile.health.extend(res.health)
         self._set_pile(rest)
         terminated = rest is None
         truncated = not terminated and self._picks >= self.max_picks

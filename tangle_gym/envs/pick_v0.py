@@ -56,7 +56,8 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     physical units), ``action_clipped``, ``sim_time`` (s, simulated), ``wall_time`` (s; only
     with ``report_wall_time=True``, since it breaks Gymnasium's exact
     determinism checks; always in ``env.unwrapped.last_wall_time``), ``health_ok`` and ``health`` (per-phase numerical
-    health of the pick and the pile), ``pile_seed``, ``picked_mask``, ``left_behind`` (targets
+    health of the pick and the pile; a phase where MuJoCo reset a diverged state is ``stopped`` and the later ones
+    ``skipped``, and that pick's counts and reward are of the reset state, not physics), ``pile_seed``, ``picked_mask``, ``left_behind`` (targets
     frozen, each with a link below the rim, once the lifted cluster had left them, see
     ``ProtocolConfig.freeze_left_behind``; never picked).
 
