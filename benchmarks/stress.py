@@ -4,7 +4,9 @@ Run: python benchmarks/stress.py [--presets fast default reference] [--cases all
 
 Prints, per (case, preset): MuJoCo warnings, NaN, speed blow-ups, escaped / below-floor /
 in-wall grains, strands threaded through the wall (``thread``), the largest penetration (mm, and as a fraction of the two geoms'
-half-thicknesses: 1 means the centre lines meet and bodies can tunnel), the picked count
+half-thicknesses: 1 means the centre lines meet and bodies can tunnel; ``pen/h`` by MuJoCo's
+contact depth, ``geo/h`` with capsule-box depths read from the poses, which the alarm judges by
+default, ``HealthConfig.penetration_depth``), the picked count
 and the wall time of the pick, so a user can see where a preset stops being safe.  The
 `max counts` case (200 targets, 200 grains) takes minutes at `fast` and far longer at
 `reference`.
@@ -29,7 +31,7 @@ def main(argv=None):
     cases = HARD_CASES if a.cases == ["all"] else [c for c in HARD_CASES if c.name in a.cases]
     print(f"command: python benchmarks/stress.py {shlex.join(sys.argv[1:] if argv is None else argv)}")
     print(f"{'case':>17} {'preset':>9} {'warn':>5} {'nan':>4} {'blowup':>6} {'escaped':>7} {'below':>5} {'inwall':>6} {'thread':>6} "
-          f"{'pen mm':>6} {'pen/h':>6} {'picked':>7} {'pick s':>7} {'healthy':>7}")
+          f"{'pen mm':>6} {'pen/h':>6} {'geo/h':>6} {'picked':>7} {'pick s':>7} {'healthy':>7}")
     for case in cases:
         for preset in a.presets:
 
@@ -41,6 +43,7 @@ def main(argv=None):
                   f"{max(p.below_floor for p in ph):>5} {max(p.grains_in_wall for p in ph):>6} "
                   f"{max(p.targets_in_wall for p in ph):>6} "
                   f"{1000 * max(p.max_penetration for p in ph):>6.2f} {max(p.max_penetration_ratio for p in ph):>6.2f} "
+                  f"{max(p.geometric_penetration_ratio for p in ph):>6.2f} "
                   f"{r.n_picked:>3}/{pile.n_targets:<3} {r.wall_time:>7.1f} {str(pile.health.ok and r.health.ok):>7}",
                   flush=True)
     return 0

@@ -262,6 +262,27 @@ def test_step_profile_takes_a_preset_variant(capsys):
             assert len(f) == 9 and 1.0 <= float(f[7]) and (1.0 <= float(f[8]) or f[8] == "n/a")
 
 
+def test_step_profile_options_time_the_primal_solvers_too(capsys):
+    from step_profile import main
+
+    main(["--preset", "fast:container.diameter=0.05", "--nt", "3", "--ng", "2", "--steps", "2", "--options"])
+    opts = {ln.split(":")[0].strip(): ln for ln in capsys.readouterr().out.split("solver options")[1].splitlines()[1:]}
+    for name in ("iterations 5", "Newton 2", "Newton 5", "CG 20", "CG 50", "thread pool 2"):
+        assert name in opts and opts[name].rstrip().endswith("x)"), opts  # timed; no warning on this tiny scene
+
+
+def test_stress_prints_both_penetration_readings_and_the_verdict(capsys):
+    from stress import main
+
+    main(["--presets", "fast", "--cases", "single strand"])
+    rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.startswith("    single strand")]
+    assert len(rows) == 1
+    f = rows[0]
+    assert f[2] == "fast" and len(f) == 16 and f[15] in ("True", "False")
+    pen, geo = float(f[11]), float(f[12])
+    assert 0 <= pen < 1.5 and 0 <= geo < 1.5 and f[13] in ("0/1", "1/1") and float(f[14]) > 0
+
+
 def test_step_profile_times_saved_states_of_the_same_scene_only(tmp_path, capsys):
     """--save-states then --load-states times the very same states (same contacts and rows in
     every phase: what lets two MuJoCo versions be timed alike); another scene's are refused."""

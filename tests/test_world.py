@@ -730,8 +730,10 @@ def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_mod
     """``freeze_left_behind`` takes the pile the cluster has left out of the lift and the hold:
     the same picked set as without it, frozen targets never picked and inside the container,
     and the cached scene gets its contacts and iterations back."""
+    # the magnet starts 20 mm up (fast's until session 19: with 5 mm this pile and seed pick nothing)
     on = CFG.replace(protocol=dataclasses.replace(CFG.protocol, freeze_left_behind=True),
-                     solver=dataclasses.replace(CFG.solver, settle_iterations=8))
+                     solver=dataclasses.replace(CFG.solver, settle_iterations=8),
+                     magnet=dataclasses.replace(CFG.magnet, start_clearance=0.02))
     off = on.replace(protocol=dataclasses.replace(on.protocol, freeze_left_behind=False))
     params = PickParams(GrainSpec(4), grain_count=15)
     w_on, w_off = World(on), World(off)

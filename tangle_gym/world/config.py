@@ -506,6 +506,11 @@ def _fast() -> WorldConfig:
         # 8 mm staves around the piles: at 4 mm 11 of 18 spiky piles threaded a strand through the
         # wall (session 14); the granular runs at fast keep 4 mm (and their rows)
         container=ContainerConfig(strand_wall_thickness=0.008),
+        # the magnet starts 5 mm above the highest body under it, as in `default` (20 mm until
+        # session 19): 7 to 16 % less a pick, 50/50 spiky +0.087 +- 0.094 against `reference`
+        # (+0.128 at 20 mm), non-spiky -0.046 +- 0.244 (+0.040), all 48 picks healthy
+        # (docs/performance.md, "Session 19")
+        magnet=MagnetConfig(start_clearance=0.005),
         targets=TargetConfig(n_links=8),
         protocol=ProtocolConfig(shake_time=0.6, settle_time=0.3, drop_settle_time=0.2, hold_time=0.15,
                                 freeze_left_behind=True),
