@@ -257,7 +257,7 @@ def _plot(summary, path):
         ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=s["diff_ci"], fmt="s" if preset else "o",
                     color="C3" if preset else ("C0" if i in front else "0.6"), ms=7 if preset else 5, capsize=2)
         ax.annotate(s["setting"] + ("*" if s.get("retimed") else ""), (s["pick_s"], abs(s["diff"])), fontsize=7,
-                    xytext=(3, 3), textcoords="offset points")
+                    xytext=(3, 3 - 9 * (i % 3)), textcoords="offset points")  # staggered: close points overlapped
     f = sorted((pts[i] for i in front))
     ax.plot([p[0] for p in f], [p[1] for p in f], "C0--", lw=1, label="Pareto front")
     ax.set_xscale("log")

@@ -315,7 +315,8 @@ def _run(scene: Scene, data, monitor: HealthMonitor, phase: str, duration: float
     step and the contacts' time constant are divided by ``SolverConfig.impact_substeps`` (stiffer
     contacts for impacts; see that field) and PGS runs ``SolverConfig.impact_iterations``.
 
-    A divergence (NaN, or MuJoCo's reset of the state after a bad QACC, seen at a health sample)
+    A divergence (NaN, or MuJoCo's own reset of the state after a bad qpos, qvel or QACC, seen at a
+    health sample)
     stops the phase there (``PhaseHealth.stopped``), and every later ``_run`` of the same
     ``report`` only records the phase as skipped: the run's result is reported unhealthy at once
     instead of simulating a reset state for minutes."""
