@@ -84,7 +84,7 @@ class PhaseHealth:
     penetration_exceeded: bool = False
     #: the phase was cut short where MuJoCo reset the state after a divergence (its bad qpos,
     #: qvel or QACC warnings) or the state went NaN: what is left of the run is no longer its physics, and
-    #: stepping on cost minutes a pick (a reset piles every body at its origin; a CG pick at 4.1.0
+    #: stepping on cost minutes a pick (a reset puts every body back at the model's initial pose; a CG pick at 4.1.0
     #: ran over 8 minutes where it takes 6 s)
     stopped: bool = False
     #: not simulated: an earlier phase of the same run was stopped
