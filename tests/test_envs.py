@@ -208,13 +208,17 @@ def test_make_vec(mode):
 @pytest.mark.skipif(not GL, reason="no OpenGL backend (MUJOCO_GL=egl/osmesa) on this machine")
 @pytest.mark.parametrize("mode", ["rgb_array", "depth_array"])
 def test_render_modes(mode):
-    env = make("TanglePick-v0", render_mode=mode, width=64, height=48)
+    # from the top camera: the side camera's view ends below the lifted magnet, so its depth image
+    # saw the pick only in a pixel or two of the pile (none since fast's 5 mm start, session 19),
+    # and its colour image mostly in the magnet's shadow
+    env = make("TanglePick-v0", render_mode=mode, width=64, height=48, camera="top")
     env.reset(seed=0)
     img0 = env.render()
     env.step(env.unwrapped.encode_action(0.1, 4, 10))
     img1 = env.render()
     assert img1.shape[:2] == (48, 64) and (img1.ndim == 3) == (mode == "rgb_array")
-    assert not np.array_equal(img0, img1)  # grains and magnet are now in the picture
+    changed = np.abs(img1.astype(float) - img0.astype(float)).reshape(48, 64, -1).max(axis=2) > 1e-4
+    assert changed.sum() > 100, changed.sum()  # grains and magnet are now in the picture (381 depth pixels)
     env.unwrapped.record_next_pick(every=20)
     env.reset(seed=1)
     env.step(env.unwrapped.encode_action(0.1, 4, 10))
