@@ -300,12 +300,14 @@ class MagnetConfig:
     #: meets (8.5 mm into a strand trapped under it, measured)
     stop_penetration: float = 0.001
     #: m above the highest body under the disk when the approach starts.  20 mm here is what
-    #: ``reference`` (and ``naive``) use; ``default`` and ``fast`` start 5 mm above: the disk's
-    #: descent through the air costs pile steps and changes nothing but how long the pile settles (spiky 50/50 against reference: -0.012 +- 0.023 with 5 mm, 16 % less
-    #: wall time; docs/performance.md).  ``fast`` kept 20 mm until session 19: at 6 iterations and
-    #: MuJoCo 4.0.1, with 5 mm one pick in 20 pressed a body 0.991 of the way through the disk
-    #: (alarm 0.99), for 5 % of its time; at 10 iterations and 4.1.0 its deepest contact in 68
-    #: picks with 5 mm (50/50 and 20/20) was 0.86, and every pick was healthy
+    #: ``reference`` (and ``naive``) use; ``default`` and ``fast`` start 5 mm above: the
+    #: disk's descent through the air costs pile steps and changes nothing but how long the
+    #: pile settles (spiky 50/50 against reference: -0.012 +- 0.023 with 5 mm, 16 % less
+    #: wall time; docs/performance.md).  ``fast`` kept 20 mm until session 19: at 6
+    #: iterations and MuJoCo 4.0.1, with 5 mm one pick in 20 pressed a body 0.991 of the way
+    #: through the disk (alarm 0.99), for 5 % of its time; at 10 iterations and 4.1.0 its
+    #: deepest contact in 68 picks with 5 mm (50/50 and 20/20) was 0.86, and every pick was
+    #: healthy
     start_clearance: float = 0.02
 
     def __post_init__(self):
