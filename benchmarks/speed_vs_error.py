@@ -248,19 +248,27 @@ def _plot(summary, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     pts = [(s["pick_s"], abs(s["diff"])) for s in summary]
     front = _pareto(pts)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    # points numbered, with the key beside the axes: 19 settings' names overlapped however they were staggered
+    fig, (ax, key) = plt.subplots(1, 2, figsize=(9, 4.8), gridspec_kw=dict(width_ratios=[3.2, 1]))
+    lines = []
     for i, s in enumerate(summary):
         preset = s["setting"].startswith("preset") or s["setting"] == "reference"
         ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=s["diff_ci"], fmt="s" if preset else "o",
                     color="C3" if preset else ("C0" if i in front else "0.6"), ms=7 if preset else 5, capsize=2)
-        ax.annotate(s["setting"] + ("*" if s.get("retimed") else ""), (s["pick_s"], abs(s["diff"])), fontsize=7,
-                    xytext=(3, 3 - 9 * (i % 3)), textcoords="offset points")  # staggered: close points overlapped
+        ax.annotate(str(i + 1), (s["pick_s"], abs(s["diff"])), fontsize=7, xytext=(3, 3 - 8 * (i % 2)),
+                    textcoords="offset points")
+        lines.append(f"{i + 1:>2}  {s['setting']}{'*' if s.get('retimed') else ''}{'  (front)' if i in front else ''}")
+    key.axis("off")
+    key.text(0, 1, "\n".join(lines), va="top", ha="left", fontsize=7, family="monospace", transform=key.transAxes)
     f = sorted((pts[i] for i in front))
     ax.plot([p[0] for p in f], [p[1] for p in f], "C0--", lw=1, label="Pareto front")
     ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))  # 2, not 2x10^0
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}" if f"{v:g}"[0] in "25" else ""))
     ax.set_xlabel("wall time per pick episode (s, median)"
                   + ("; *: re-timed together in one run" if any(s.get("retimed") for s in summary) else ""))
     ax.set_ylabel("|mean picking ratio - reference| (95 % CI bars)")
