@@ -394,7 +394,7 @@ def test_speed_vs_error_retime_takes_the_times_of_one_run_and_checks_its_picks(t
     assert lines["reference*"][2] == "8.00" and lines["preset"][1] == "fast*" and lines["preset"][3] == "2.00"
     assert lines["preset"][4] == "4.0"  # re-timed together: 8 / 2 s
     assert lines["iterations=10"][2] == "10.00" and lines["iterations=10"][3] == "0.8"  # not re-timed: its own time
-    main(argv + ["--retime", str(again), "--plot", str(tmp_path / "front.png")])  # the plot's numbered key
+    main(argv + ["--retime", str(again), "--plot", str(tmp_path / "front.png")])  # the plot is written
     assert (tmp_path / "front.png").stat().st_size > 10_000
     write(again, [("reference", 0, 0, 8.0), ("preset fast", 1, 0, 2.0)])  # episode 1 picked 1 in the main CSV
     with pytest.raises(SystemExit, match="not the same episodes"):
