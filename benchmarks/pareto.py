@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
-from speed_vs_error import _pareto  # noqa: E402
+from speed_vs_error import _pareto, plain_log_x  # noqa: E402
 
 from tangle_gym.experiments.fitting import save_figure, welch_diff  # noqa: E402
 from tangle_gym.experiments.runner import read_rows  # noqa: E402
@@ -117,7 +117,7 @@ def report(summary, plot=None):
             ax.annotate(s["label"].replace("solver.", ""), (s["pick_s"], abs(s["diff"])), fontsize=6,
                         xytext=(4, 3), textcoords="offset points")
         ax.axhline(0.05, color="k", ls=":", lw=1, label="goal: within 0.05 of reference")
-        ax.set_xscale("log")
+        plain_log_x(ax)
         ax.set_xlabel("wall time per pick (s, median, one run)")
         ax.set_ylabel("|mean picking ratio - reference's| (95 % CI)")
         ax.set_title("Presets (squares) and one-knob variants, 50 spiky / 50 type-4", fontsize=9)

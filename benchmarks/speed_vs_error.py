@@ -152,6 +152,15 @@ def _pareto(points):
     return keep
 
 
+def plain_log_x(ax):
+    """A log x axis labelled 2, 5, 10, 20 (matplotlib's default writes 2x10^0)."""
+    import matplotlib.ticker
+
+    ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}" if f"{v:g}"[0] in "25" else ""))
+
+
 def run(args):
     settings = _settings()
     names = list(settings) if args.settings == ["all"] else args.settings
@@ -248,7 +257,6 @@ def _plot(summary, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import matplotlib.ticker
 
     pts = [(s["pick_s"], abs(s["diff"])) for s in summary]
     front = _pareto(pts)
@@ -266,9 +274,7 @@ def _plot(summary, path):
     key.text(0, 1, "\n".join(lines), va="top", ha="left", fontsize=7, family="monospace", transform=key.transAxes)
     f = sorted((pts[i] for i in front))
     ax.plot([p[0] for p in f], [p[1] for p in f], "C0--", lw=1, label="Pareto front")
-    ax.set_xscale("log")
-    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))  # 2, not 2x10^0
-    ax.xaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}" if f"{v:g}"[0] in "25" else ""))
+    plain_log_x(ax)
     ax.set_xlabel("wall time per pick episode (s, median)"
                   + ("; *: re-timed together in one run" if any(s.get("retimed") for s in summary) else ""))
     ax.set_ylabel("|mean picking ratio - reference| (95 % CI bars)")
