@@ -447,6 +447,29 @@ def test_picking_grid_report_of_a_single_grain_count(tmp_path, capsys):
     assert "N_g=100: 0.640+-0.440 [2/3 whole]" in out and out.count("whole]") == 1
 
 
+def test_trend_intervals_resample_whole_piles():
+    """The trends' intervals resample piles, not rows: every cell of a replica picks from one pile,
+    so a pile effect must widen the interval of a difference between target types as the number
+    of piles says, not as the number of rows; a real N_c trend stays clear of 0."""
+    from tangle_gym.experiments.picking_grid import trend_intervals, trends
+
+    rng = np.random.default_rng(1)
+    rows = []
+    for tt in ("spiky", "non-spiky"):
+        for seed in range(10):
+            pile = rng.normal(0.5, 0.3)  # this pile's ease of nesting; no target-type effect
+            rows += [dict(grain_type=c, target_type=tt, n_targets=50, n_grains=ng, seed=seed,
+                          picking_ratio=pile + 0.05 * c + rng.normal(0, 0.01)) for c in range(5) for ng in (50, 100)]
+    t, ci = trends(rows), trend_intervals(rows, n_boot=400)
+    lo, hi = ci["spiky - non-spiky at N_t=50"]
+    assert lo < t["spiky - non-spiky at N_t=50"] < hi and lo < 0 < hi
+    # 10 piles a type with a 0.3 spread between piles: 0.38 wide here; resampling rows, 0.13 (and 0 left out)
+    assert hi - lo > 0.25
+    lo, hi = ci["N_c"]
+    assert 0 < lo < t["N_c"] < hi and "N_t" not in ci  # N_t does not vary: no interval
+    assert trend_intervals(rows, n_boot=400) == ci  # deterministic
+
+
 def test_picking_grid_plot_puts_every_panel_on_the_grids_grain_axis(tmp_path):
     """A panel whose N_t has run only some grain counts still spans the grid's N_g axis (with one
     grain count it was scaled to that single point)."""

@@ -20,7 +20,7 @@ differences with their 95 % intervals, overall, per target type and per (N_t, N_
 ``--quick``: types 0, 2, 4, N_t in {10, 20}, N_g in {10, 20}, 2 replicas.  Prints the mean and
 std of Pick/N_t per cell and the paper's trends (higher N_c and more grains pick more, more
 targets lower the ratio, spiky above non-spiky except at N_t = 50) as measured rank
-correlations; writes ``picking_grid.png`` shaped like Fig. 3B.  With a pile cache (``--cache-dir``
+correlations, each with a 95 % bootstrap interval that resamples whole piles; writes ``picking_grid.png`` shaped like Fig. 3B.  With a pile cache (``--cache-dir``
 or ``$TANGLE_GYM_CACHE``) it also judges the rows' piles again as the cache holds them now and
 prints the trends without the unhealthy rows and the rows on piles flagged now.
 """
@@ -89,6 +89,62 @@ def trends(rows) -> dict:
     return out
 
 
+def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> dict:
+    """Percentile-bootstrap intervals of :func:`trends`, resampling whole piles.
+
+    Every grain type and count of a replica picks from the same settled pile (``seed``), so rows
+    are not independent: a pile that nests easily lifts much in every cell.  Each resample draws,
+    within every (target type, N_t), as many piles as there are, with replacement, and keeps all
+    their rows; rows without a ``seed`` are their own pile.  Returns {name: (low, high)} for the
+    names of :func:`trends` that are finite on ``rows``; deterministic for a given ``seed``.
+    """
+    point = trends(rows)
+    names = [k for k, v in point.items() if np.isfinite(v)]
+    if not names or n_boot < 1:
+        return {}
+    r = np.array([float(x["picking_ratio"]) for x in rows])
+    factor = {name: np.array([float(x[k]) for x in rows])
+              for k, name in (("grain_type", "N_c"), ("n_grains", "N_g"), ("n_targets", "N_t"))}
+    nt = factor["N_t"].astype(int)
+    spiky = np.array([x["target_type"] == "spiky" for x in rows])
+    piles: dict = {}
+    for i, x in enumerate(rows):
+        pile = (x["target_type"], int(x["n_targets"]), x.get("seed", f"row {i}"))
+        piles.setdefault(pile, []).append(i)
+    strata: dict = {}
+    for pile, idx in piles.items():
+        strata.setdefault(pile[:2], []).append(np.array(idx))
+    rng = np.random.default_rng(seed)
+    draws = {k: np.full(n_boot, np.nan) for k in names}
+    for b in range(n_boot):
+        idx = np.concatenate([st[j] for st in strata.values() for j in rng.integers(len(st), size=len(st))])
+        rb = r[idx]
+        for k in names:
+            if k in factor:
+                v = factor[k][idx]
+                if np.ptp(v) > 0 and np.ptp(rb) > 0:
+                    draws[k][b] = stats.spearmanr(v, rb)[0]
+            else:  # "spiky - non-spiky at N_t=..."
+                at = nt[idx] == int(k.rsplit("=", 1)[1])
+                sp, ns = rb[at & spiky[idx]], rb[at & ~spiky[idx]]
+                if len(sp) and len(ns):
+                    draws[k][b] = sp.mean() - ns.mean()
+    q = 100 * (1 - level) / 2
+    return {k: (float(np.nanpercentile(d, q)), float(np.nanpercentile(d, 100 - q)))
+            for k, d in draws.items() if np.isfinite(d).any()}
+
+
+def _print_trends(rows, t: dict):
+    """One line a trend, with its 95 % interval over piles (:func:`trend_intervals`)."""
+    ci = trend_intervals(rows)
+    for k, v in t.items():
+        if not np.isfinite(v):
+            print(f"  {k}: n/a (the factor or the ratio does not vary here)")
+        else:
+            print(f"  {k}: {v:+.3f}" + (f"  (95 % interval over piles: {ci[k][0]:+.3f} to {ci[k][1]:+.3f})"
+                                        if k in ci else ""))
+
+
 #: a pick of at least this share of the targets lifted the whole nest (non-spiky piles are bimodal:
 #: almost nothing or nearly all of it; docs/reproduction.md, section 4)
 WHOLE_NEST = 0.9
@@ -112,8 +168,7 @@ def report(rows, out: Path):
     t = trends(rows)
     print("\npaper's trends, as measured here (Spearman rho of the ratio with each factor; paper: N_c > 0, "
           "N_g > 0, N_t < 0; spiky above non-spiky except at N_t = 50):")
-    for k, v in t.items():
-        print(f"  {k}: {v:+.3f}" if np.isfinite(v) else f"  {k}: n/a (the factor or the ratio does not vary here)")
+    _print_trends(rows, t)
     _plot(rows, out / "picking_grid.png")
     return t
 
@@ -150,8 +205,7 @@ def report_judged(rows, preset: str, cache_dir=None):
     kept = [r for r in rows if int(r["healthy"]) and pile(r) not in flagged]
     print(f"trends over the {len(kept)} healthy rows on piles healthy now (of {len(rows)}):")
     t = trends(kept)
-    for k, v in t.items():
-        print(f"  {k}: {v:+.3f}" if np.isfinite(v) else f"  {k}: n/a")
+    _print_trends(kept, t)
     return t
 
 
