@@ -20,8 +20,9 @@ differences with their 95 % intervals, overall, per target type and per (N_t, N_
 ``--quick``: types 0, 2, 4, N_t in {10, 20}, N_g in {10, 20}, 2 replicas.  Prints the mean and
 std of Pick/N_t per cell and the paper's trends (higher N_c and more grains pick more, more
 targets lower the ratio, spiky above non-spiky except at N_t = 50) as measured rank
-correlations, each with a 95 % bootstrap interval that resamples whole piles; writes ``picking_grid.png`` shaped like Fig. 3B.  With a pile cache (``--cache-dir``
-or ``$TANGLE_GYM_CACHE``) it also judges the rows' piles again as the cache holds them now and
+correlations, each with a 95 % bootstrap interval that resamples whole piles; writes
+``picking_grid.png`` shaped like Fig. 3B.  With a pile cache (``--cache-dir`` or
+``$TANGLE_GYM_CACHE``) it also judges the rows' piles again as the cache holds them now and
 prints the trends without the unhealthy rows and the rows on piles flagged now.
 """
 from __future__ import annotations
