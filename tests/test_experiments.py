@@ -447,6 +447,41 @@ def test_picking_grid_report_of_a_single_grain_count(tmp_path, capsys):
     assert "N_g=100: 0.640+-0.440 [2/3 whole]" in out and out.count("whole]") == 1
 
 
+def test_granular_reports_repeat_their_fits_without_the_flagged_replicas(tmp_path, capsys):
+    """A flagged replica (healthy 0) stays in the report of every replica, and is then named with
+    its problem, and every table and fit is printed again without it; with none flagged, nothing
+    more is printed."""
+    from tangle_gym.experiments import escape
+    from tangle_gym.experiments.runner import report_flagged
+
+    def row(c, k, escaped, healthy=1, problems=""):
+        return dict(n_corners=c, d_h_over_d_g=2.0, replica=k, r2=0.9, n_escaped=escaped, escape_rate=escaped / 10,
+                    flux=escaped / 1e4, packing_fraction=0.4 - 0.08 * c, healthy=healthy, problems=problems)
+
+    rows = [row(c, k, 800 * np.exp(-0.6 * c)) for c in range(5) for k in range(2)]
+
+    seen = []
+
+    def rep(good):
+        seen.append([r["healthy"] for r in good])
+        return escape.report(good, tmp_path, plot=False)
+
+    assert report_flagged(rows, rep, ["n_corners", "replica"]) == [] and capsys.readouterr().out == ""
+    rows[9] = row(4, 1, 700, healthy=0, problems="vibrate: penetration_exceeded (1.00: g49 / g76, geometric)")
+    all_fit = rep(rows)["E.R."]
+    capsys.readouterr()
+    seen.clear()
+    assert report_flagged(rows, rep, ["n_corners", "replica"]) == [rows[9]]
+    assert seen == [[1] * 9]  # reported again over the healthy rows alone
+    out = capsys.readouterr().out
+    assert "1 of 10 replicas are flagged" in out
+    assert "n_corners=4, replica=1: vibrate: penetration_exceeded (1.00: g49 / g76, geometric)" in out
+    assert "over the 9 healthy replicas only" in out and "E.R. = a exp(b N_c)" in out
+    good_fit = rep([r for r in rows if r["healthy"]])["E.R."]
+    assert good_fit["b"] == pytest.approx(-0.6, abs=1e-6) and abs(all_fit["b"] + 0.6) > 0.05
+    assert not (tmp_path / "escape.png").exists()  # plot=False draws nothing
+
+
 def test_trend_intervals_resample_whole_piles():
     """The trends' intervals resample piles, not rows: every cell of a replica picks from one pile,
     so a pile effect must widen the interval of a difference between target types as the number

@@ -31,7 +31,7 @@ from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_power, pyplot, save_figure
 from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, read_series
 from .runner import pour_batch_drop as batch_drop
-from .runner import run_key, same_runs, sources
+from .runner import report_flagged, run_key, same_runs, sources
 
 PAPER = {"E_c": {"a": 3.5, "b": -0.44}, "E_g": {"a": 3.5, "b": 0.57}}
 TASK_FIELDS = ["n_corners", "mass_g", "replica", "seed", "preset", "vibrate_time", "pour_batch_drop", "config_key"]
@@ -71,9 +71,10 @@ def replica(n_corners, mass_g, replica, seed, preset, vibrate_time, pour_batch_d
                 problems="; ".join(r.health.problems), sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2))
 
 
-def report(rows, out: Path, series: list[dict] | None = None) -> dict:
-    """Print the table and fits of ``rows`` and save the plot in ``out``; ``series``: the time
-    series rows to plot (default: ``out``'s ``entanglement_time.csv``), matched to ``rows`` by their task columns."""
+def report(rows, out: Path, series: list[dict] | None = None, plot: bool = True) -> dict:
+    """Print the table and fits of ``rows`` and save the plot in ``out`` (unless ``plot`` is False);
+    ``series``: the time series rows to plot (default: ``out``'s ``entanglement_time.csv``), matched
+    to ``rows`` by their task columns."""
     fits = {}
     keys = ("E_c", "E_g", "E_c_touch", "E_g_touch")
     print("\nmean over the vibration (mean +- standard error over replicas); _touch: triangles within one "
@@ -95,8 +96,9 @@ def report(rows, out: Path, series: list[dict] | None = None) -> dict:
             fits[k] = {"a": a, "b": b}
             print()
             print(compare_table(f"{k} = a N_c^b", fits[k], PAPER[k[:3]]))
-    series = same_runs(read_rows(out / "entanglement_time.csv") if series is None else series, rows, SERIES_FIELDS)
-    _plot(rows, series, fits, out / "entanglement.png")
+    if plot:
+        series = same_runs(read_rows(out / "entanglement_time.csv") if series is None else series, rows, SERIES_FIELDS)
+        _plot(rows, series, fits, out / "entanglement.png")
     return fits
 
 
@@ -157,6 +159,7 @@ def main(argv=None) -> int:
     print(f"raw results: {sources(a, out / 'entanglement.csv')} ({len(rows)} replicas, "
           f"{sum(int(r['healthy']) for r in rows)} healthy); time series: {out / 'entanglement_time.csv'}")
     report(rows, out, read_series(a, out / "entanglement.csv", "entanglement_time.csv"))
+    report_flagged(rows, lambda good: report(good, out, plot=False), ["n_corners", "replica"])
     return 0
 
 

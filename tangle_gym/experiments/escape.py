@@ -30,7 +30,7 @@ from ..world.granular import hourglass_escape
 from .fitting import compare_table, fit_exponential, fit_power, pyplot, save_figure
 from .runner import add_pour_option, add_report_only, append_rows, checked_config, collect, read_rows, read_series
 from .runner import pour_batch_drop as batch_drop
-from .runner import run_key, same_runs, sources
+from .runner import report_flagged, run_key, same_runs, sources
 
 PAPER = {"E.R.": {"a": 32.95, "b": -0.61}, "phi": {"a": 1.13, "b": 2.43}}
 R2_MIN = 0.95
@@ -85,9 +85,10 @@ def select(rows) -> dict:
     return out
 
 
-def report(rows, out: Path, series: list[dict] | None = None) -> dict:
-    """Print the table and fits of ``rows`` and save the plot in ``out``; ``series``: the time
-    series rows to plot (default: ``out``'s ``escape_time.csv``), matched to ``rows`` by their task columns."""
+def report(rows, out: Path, series: list[dict] | None = None, plot: bool = True) -> dict:
+    """Print the table and fits of ``rows`` and save the plot in ``out`` (unless ``plot`` is False);
+    ``series``: the time series rows to plot (default: ``out``'s ``escape_time.csv``), matched to
+    ``rows`` by their task columns."""
     sel = select(rows)
     print(f"\nR^2 of a linear fit of N_eg(t), mean over replicas; * = selected (smallest with R^2 >= {R2_MIN})")
     for c, (q, ok, r2) in sel.items():
@@ -116,8 +117,9 @@ def report(rows, out: Path, series: list[dict] | None = None) -> dict:
         fits["phi"] = {"a": a, "b": b}
         print()
         print(compare_table("phi = a P.F.^b", fits["phi"], PAPER["phi"]))
-    series = same_runs(read_rows(out / "escape_time.csv") if series is None else series, rows, SERIES_FIELDS)
-    _plot(rows, series, sel, pts, fits, out / "escape.png")
+    if plot:
+        series = same_runs(read_rows(out / "escape_time.csv") if series is None else series, rows, SERIES_FIELDS)
+        _plot(rows, series, sel, pts, fits, out / "escape.png")
     return fits
 
 
@@ -185,6 +187,7 @@ def main(argv=None) -> int:
     print(f"command: python -m tangle_gym.experiments.escape {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"raw results: {sources(a, out / 'escape.csv')} ({len(rows)} replicas, {sum(int(r['healthy']) for r in rows)} healthy)")
     report(rows, out, read_series(a, out / "escape.csv", "escape_time.csv"))
+    report_flagged(rows, lambda good: report(good, out, plot=False), ["n_corners", "d_h_over_d_g", "replica"])
     return 0
 
 

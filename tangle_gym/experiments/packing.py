@@ -36,7 +36,8 @@ from ..geometry import GrainSpec, MATERIALS, packing_fraction, pile_height
 from ..world import default_config
 from ..world.granular import pour_and_vibrate
 from .fitting import compare_table, fit_exponential, pyplot, save_figure
-from .runner import POUR_BATCH_DROP, add_pour_option, add_report_only, checked_config, collect, run_key, sources
+from .runner import (POUR_BATCH_DROP, add_pour_option, add_report_only, checked_config, collect, report_flagged,
+                     run_key, sources)
 from .runner import pour_batch_drop as batch_drop
 
 PAPER = {"a": 0.31, "b": -0.43}
@@ -107,7 +108,8 @@ def plan(args) -> list[dict]:
     return tasks
 
 
-def report(rows: list[dict], out: Path) -> dict:
+def report(rows: list[dict], out: Path, plot: bool = True) -> dict:
+    """Print the tables and the fit of ``rows``; save the plot in ``out`` unless ``plot`` is False."""
     ty = [r for r in rows if r["sweep"] in ("types", "materials") and r["material"] == "acrylic"]
     nc = np.array([float(r["n_corners"]) for r in ty])
     pf = np.array([float(r["packing_fraction"]) for r in ty])
@@ -133,7 +135,8 @@ def report(rows: list[dict], out: Path) -> dict:
             print(f"\n{sweep} sweep, type {c}: " + "  ".join(f"{label} {x:g}: {v:.3f}" for x, v in zip(xs, pfs)))
             if sweep == "mass" and len(xs) >= 2:  # the paper: over 60 % for N_c = 0, under 5 % for N_c = 4
                 print(f"  variation over the masses (max - min) / min: {(max(pfs) - min(pfs)) / min(pfs):.0%}")
-    _plot(rows, fit, out / "packing.png")
+    if plot:
+        _plot(rows, fit, out / "packing.png")
     return fit
 
 
@@ -202,6 +205,8 @@ def main(argv=None) -> int:
     print(f"raw results: {sources(a, out / 'packing.csv')} ({len(rows)} replicas, "
           f"{sum(int(r['healthy']) for r in rows)} healthy)")
     report(rows, out)
+    report_flagged(rows, lambda good: report(good, out, plot=False),
+                   ["sweep", "n_corners", "material", "n_grains", "container_diameter", "replica"])
     return 0
 
 

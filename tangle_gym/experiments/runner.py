@@ -204,6 +204,26 @@ def sources(a, out_csv) -> str:
     return ", ".join(map(str, _report_csvs(a, out_csv)))
 
 
+def report_flagged(rows: list[dict], report, fields: list[str]) -> list[dict]:
+    """After a report of every replica: name the flagged ones (``healthy`` 0: the health report
+    found a problem; they stay in the CSV and in that report) with their problems, and call
+    ``report(healthy_rows)`` again so that every table and fit is also printed without them.
+    ``fields``: the task columns that name a replica.  Returns the flagged rows (none: prints nothing)."""
+    bad = [r for r in rows if not int(r["healthy"])]
+    if not bad:
+        return bad
+    print(f"\n{len(bad)} of {len(rows)} replicas are flagged by their health report (kept above, healthy=0):")
+    for r in bad:
+        print("  " + ", ".join(f"{k}={r[k]}" for k in fields) + f": {r.get('problems') or 'no problem recorded'}")
+    good = [r for r in rows if int(r["healthy"])]
+    if good:
+        print(f"\nthe same over the {len(good)} healthy replicas only:")
+        report(good)
+    else:
+        print("no healthy replica: nothing to report without them")
+    return bad
+
+
 def _key(task: dict) -> tuple:
     return tuple(sorted((k, str(v)) for k, v in task.items()))
 
