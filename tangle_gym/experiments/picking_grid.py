@@ -74,20 +74,33 @@ def plan(a) -> list[dict]:
             for tt in a.target_types for nt in nts for ng in ngs for c in types for k in range(reps)]
 
 
+_FACTORS = (("grain_type", "N_c"), ("n_grains", "N_g"), ("n_targets", "N_t"))
+
+
+def _columns(rows):
+    """The columns :func:`trends` reads, as arrays: ratio, {factor name: values}, spiky and
+    non-spiky masks."""
+    tt = np.array([x["target_type"] for x in rows])
+    return (np.array([float(x["picking_ratio"]) for x in rows]),
+            {name: np.array([float(x[k]) for x in rows]) for k, name in _FACTORS}, tt == "spiky", tt == "non-spiky")
+
+
+def _trends_of(r, factors, spiky, non_spiky) -> dict:
+    """:func:`trends` of columns (:func:`_columns`)."""
+    out = {name: stats.spearmanr(v, r)[0] if np.ptp(v) > 0 and np.ptp(r) > 0 else float("nan")
+           for name, v in factors.items()}
+    nt = factors["N_t"]
+    for n in np.unique(nt):
+        sp, ns = r[(nt == n) & spiky], r[(nt == n) & non_spiky]
+        if len(sp) and len(ns):
+            out[f"spiky - non-spiky at N_t={int(n)}"] = float(sp.mean() - ns.mean())
+    return out
+
+
 def trends(rows) -> dict:
     """Spearman rank correlations of the picking ratio with N_c, N_g and N_t (all rows), and the
     mean spiky minus non-spiky difference per N_t."""
-    r = np.array([float(x["picking_ratio"]) for x in rows])
-    out = {}
-    for k, name in (("grain_type", "N_c"), ("n_grains", "N_g"), ("n_targets", "N_t")):
-        v = np.array([float(x[k]) for x in rows])
-        out[name] = stats.spearmanr(v, r)[0] if np.ptp(v) > 0 and np.ptp(r) > 0 else float("nan")
-    for nt in sorted({int(x["n_targets"]) for x in rows}):
-        sp = [float(x["picking_ratio"]) for x in rows if x["target_type"] == "spiky" and int(x["n_targets"]) == nt]
-        ns = [float(x["picking_ratio"]) for x in rows if x["target_type"] == "non-spiky" and int(x["n_targets"]) == nt]
-        if sp and ns:
-            out[f"spiky - non-spiky at N_t={nt}"] = float(np.mean(sp) - np.mean(ns))
-    return out
+    return _trends_of(*_columns(rows))
 
 
 def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> dict:
@@ -99,15 +112,10 @@ def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95
     their rows; rows without a ``seed`` are their own pile.  Returns {name: (low, high)} for the
     names of :func:`trends` that are finite on ``rows``; deterministic for a given ``seed``.
     """
-    point = trends(rows)
-    names = [k for k, v in point.items() if np.isfinite(v)]
+    r, factors, spiky, non_spiky = _columns(rows)
+    names = [k for k, v in _trends_of(r, factors, spiky, non_spiky).items() if np.isfinite(v)]
     if not names or n_boot < 1:
         return {}
-    r = np.array([float(x["picking_ratio"]) for x in rows])
-    factor = {name: np.array([float(x[k]) for x in rows])
-              for k, name in (("grain_type", "N_c"), ("n_grains", "N_g"), ("n_targets", "N_t"))}
-    nt = factor["N_t"].astype(int)
-    spiky = np.array([x["target_type"] == "spiky" for x in rows])
     piles: dict = {}
     for i, x in enumerate(rows):
         pile = (x["target_type"], int(x["n_targets"]), x.get("seed", f"row {i}"))
@@ -119,17 +127,9 @@ def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95
     draws = {k: np.full(n_boot, np.nan) for k in names}
     for b in range(n_boot):
         idx = np.concatenate([st[j] for st in strata.values() for j in rng.integers(len(st), size=len(st))])
-        rb = r[idx]
+        t = _trends_of(r[idx], {k: v[idx] for k, v in factors.items()}, spiky[idx], non_spiky[idx])
         for k in names:
-            if k in factor:
-                v = factor[k][idx]
-                if np.ptp(v) > 0 and np.ptp(rb) > 0:
-                    draws[k][b] = stats.spearmanr(v, rb)[0]
-            else:  # "spiky - non-spiky at N_t=..."
-                at = nt[idx] == int(k.rsplit("=", 1)[1])
-                sp, ns = rb[at & spiky[idx]], rb[at & ~spiky[idx]]
-                if len(sp) and len(ns):
-                    draws[k][b] = sp.mean() - ns.mean()
+            draws[k][b] = t.get(k, np.nan)
     q = 100 * (1 - level) / 2
     return {k: (float(np.nanpercentile(d, q)), float(np.nanpercentile(d, 100 - q)))
             for k, d in draws.items() if np.isfinite(d).any()}
