@@ -505,6 +505,32 @@ def test_trend_intervals_resample_whole_piles():
     assert trend_intervals(rows, n_boot=400) == ci  # deterministic
 
 
+def test_spiky_minus_non_spiky_compares_the_same_cells_on_a_partial_grid(tmp_path, capsys):
+    """A grid stopped half way has run some cells for one target type only: the difference of the
+    target types is taken over the cells both ran (cell means), never over raw means of different
+    cells, and the report says the grid is partial. On a full grid it is the plain difference."""
+    from tangle_gym.experiments.picking_grid import report, trends, unmatched_cells
+
+    def rows_of(tt, grain_counts, shift=0.0):
+        return [dict(grain_type=c, target_type=tt, n_targets=50, n_grains=ng, seed=k,
+                     picking_ratio=0.1 * c + 0.002 * ng + shift + 0.01 * k) for ng in grain_counts for c in range(5)
+                for k in range(3)]
+
+    # no target-type effect; spiky has also run N_g = 100, which picks more
+    partial = rows_of("spiky", (50, 100)) + rows_of("non-spiky", (50,))
+    assert trends(partial)["spiky - non-spiky at N_t=50"] == pytest.approx(0.0, abs=1e-12)  # raw means: +0.05
+    assert unmatched_cells(partial) == {50: (5, 10)}
+    report(partial, tmp_path)
+    assert "partial grid at N_t=50: both target types ran 5 of its 10 (N_c, N_g) cells" in capsys.readouterr().out
+    full = rows_of("spiky", (50, 100), shift=0.03) + rows_of("non-spiky", (50, 100))
+    r = np.array([x["picking_ratio"] for x in full])
+    sp = np.array([x["target_type"] == "spiky" for x in full])
+    assert trends(full)["spiky - non-spiky at N_t=50"] == pytest.approx(r[sp].mean() - r[~sp].mean()) == pytest.approx(0.03)
+    assert unmatched_cells(full) == {} and unmatched_cells(rows_of("spiky", (50, 100))) == {}  # one type alone: not partial
+    report(full, tmp_path)
+    assert "partial grid" not in capsys.readouterr().out
+
+
 def test_picking_grid_plot_puts_every_panel_on_the_grids_grain_axis(tmp_path):
     """A panel whose N_t has run only some grain counts still spans the grid's N_g axis (with one
     grain count it was scaled to that single point)."""

@@ -85,22 +85,52 @@ def _columns(rows):
             {name: np.array([float(x[k]) for x in rows]) for k, name in _FACTORS}, tt == "spiky", tt == "non-spiky")
 
 
+def _cells(factors):
+    """Each row's (N_c, N_g) cell as an integer code, and the number of codes."""
+    _, code = np.unique(np.stack([factors["N_c"], factors["N_g"]], axis=1), axis=0, return_inverse=True)
+    code = np.asarray(code).ravel()
+    return code, int(code.max()) + 1 if code.size else 0
+
+
 def _trends_of(r, factors, spiky, non_spiky) -> dict:
     """:func:`trends` of columns (:func:`_columns`)."""
     out = {name: stats.spearmanr(v, r)[0] if np.ptp(v) > 0 and np.ptp(r) > 0 else float("nan")
            for name, v in factors.items()}
     nt = factors["N_t"]
+    code, k = _cells(factors)
     for n in np.unique(nt):
-        sp, ns = r[(nt == n) & spiky], r[(nt == n) & non_spiky]
-        if len(sp) and len(ns):
-            out[f"spiky - non-spiky at N_t={int(n)}"] = float(sp.mean() - ns.mean())
+        sp, ns = (nt == n) & spiky, (nt == n) & non_spiky
+        n_sp, n_ns = np.bincount(code[sp], minlength=k), np.bincount(code[ns], minlength=k)
+        both = (n_sp > 0) & (n_ns > 0)
+        if both.any():
+            mean_sp = np.bincount(code[sp], weights=r[sp], minlength=k)[both] / n_sp[both]
+            mean_ns = np.bincount(code[ns], weights=r[ns], minlength=k)[both] / n_ns[both]
+            out[f"spiky - non-spiky at N_t={int(n)}"] = float(np.mean(mean_sp - mean_ns))
     return out
 
 
 def trends(rows) -> dict:
     """Spearman rank correlations of the picking ratio with N_c, N_g and N_t (all rows), and the
-    mean spiky minus non-spiky difference per N_t."""
+    spiky minus non-spiky difference per N_t: the mean over the (N_c, N_g) cells that both target
+    types ran of the difference of their cell means (on a grid with equal replicas a cell, the
+    difference of the two means; on a partial grid it compares like with like, where the raw
+    means would compare different cells)."""
     return _trends_of(*_columns(rows))
+
+
+def unmatched_cells(rows) -> dict:
+    """{N_t: (cells both target types ran, cells either ran)} for each N_t where both target types
+    ran but not the same (N_c, N_g) cells: its spiky minus non-spiky difference covers only part
+    of its cells, and the pooled trends mix cells that one target type has not run."""
+    r, factors, spiky, non_spiky = _columns(rows)
+    code, k = _cells(factors)
+    out = {}
+    for n in np.unique(factors["N_t"]):
+        m = factors["N_t"] == n
+        a, b = np.bincount(code[m & spiky], minlength=k) > 0, np.bincount(code[m & non_spiky], minlength=k) > 0
+        if a.any() and b.any() and (a & b).sum() < (a | b).sum():  # a one-type run is not partial
+            out[int(n)] = (int((a & b).sum()), int((a | b).sum()))
+    return out
 
 
 def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> dict:
@@ -138,12 +168,16 @@ def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95
 def _print_trends(rows, t: dict):
     """One line a trend, with its 95 % interval over piles (:func:`trend_intervals`)."""
     ci = trend_intervals(rows)
+    partial = unmatched_cells(rows)
     for k, v in t.items():
         if not np.isfinite(v):
             print(f"  {k}: n/a (the factor or the ratio does not vary here)")
         else:
             print(f"  {k}: {v:+.3f}" + (f"  (95 % interval over piles: {ci[k][0]:+.3f} to {ci[k][1]:+.3f})"
                                         if k in ci else ""))
+    for nt, (both, either) in partial.items():
+        print(f"  (partial grid at N_t={nt}: both target types ran {both} of its {either} (N_c, N_g) cells; "
+              f"spiky - non-spiky covers those {both}, and the pooled trends mix cells one type has not run)")
 
 
 #: a pick of at least this share of the targets lifted the whole nest (non-spiky piles are bimodal:
