@@ -79,32 +79,32 @@ _FACTORS = (("grain_type", "N_c"), ("n_grains", "N_g"), ("n_targets", "N_t"))
 
 def _columns(rows):
     """The columns :func:`trends` reads, as arrays: ratio, {factor name: values}, spiky and
-    non-spiky masks."""
+    non-spiky masks, and each row's (N_c, N_g) cell as an integer code."""
     tt = np.array([x["target_type"] for x in rows])
-    return (np.array([float(x["picking_ratio"]) for x in rows]),
-            {name: np.array([float(x[k]) for x in rows]) for k, name in _FACTORS}, tt == "spiky", tt == "non-spiky")
+    factors = {name: np.array([float(x[k]) for x in rows]) for k, name in _FACTORS}
+    _, cell = np.unique(np.stack([factors["N_c"], factors["N_g"]], axis=1), axis=0, return_inverse=True)
+    return (np.array([float(x["picking_ratio"]) for x in rows]), factors, tt == "spiky", tt == "non-spiky",
+            np.asarray(cell).ravel())
 
 
-def _cells(factors):
-    """Each row's (N_c, N_g) cell as an integer code, and the number of codes."""
-    _, code = np.unique(np.stack([factors["N_c"], factors["N_g"]], axis=1), axis=0, return_inverse=True)
-    code = np.asarray(code).ravel()
-    return code, int(code.max()) + 1 if code.size else 0
+def _cell_sums(cell, mask, weights=None):
+    """Per (N_c, N_g) cell code: the rows in ``mask`` (or the sum of their ``weights``)."""
+    return np.bincount(cell[mask], weights=None if weights is None else weights[mask],
+                       minlength=int(cell.max()) + 1 if cell.size else 0)
 
 
-def _trends_of(r, factors, spiky, non_spiky) -> dict:
+def _trends_of(r, factors, spiky, non_spiky, cell) -> dict:
     """:func:`trends` of columns (:func:`_columns`)."""
     out = {name: stats.spearmanr(v, r)[0] if np.ptp(v) > 0 and np.ptp(r) > 0 else float("nan")
            for name, v in factors.items()}
     nt = factors["N_t"]
-    code, k = _cells(factors)
     for n in np.unique(nt):
         sp, ns = (nt == n) & spiky, (nt == n) & non_spiky
-        n_sp, n_ns = np.bincount(code[sp], minlength=k), np.bincount(code[ns], minlength=k)
+        n_sp, n_ns = _cell_sums(cell, sp), _cell_sums(cell, ns)
         both = (n_sp > 0) & (n_ns > 0)
         if both.any():
-            mean_sp = np.bincount(code[sp], weights=r[sp], minlength=k)[both] / n_sp[both]
-            mean_ns = np.bincount(code[ns], weights=r[ns], minlength=k)[both] / n_ns[both]
+            mean_sp = _cell_sums(cell, sp, r)[both] / n_sp[both]
+            mean_ns = _cell_sums(cell, ns, r)[both] / n_ns[both]
             out[f"spiky - non-spiky at N_t={int(n)}"] = float(np.mean(mean_sp - mean_ns))
     return out
 
@@ -122,12 +122,11 @@ def unmatched_cells(rows) -> dict:
     """{N_t: (cells both target types ran, cells either ran)} for each N_t where both target types
     ran but not the same (N_c, N_g) cells: its spiky minus non-spiky difference covers only part
     of its cells, and the pooled trends mix cells that one target type has not run."""
-    r, factors, spiky, non_spiky = _columns(rows)
-    code, k = _cells(factors)
+    _, factors, spiky, non_spiky, cell = _columns(rows)
     out = {}
     for n in np.unique(factors["N_t"]):
         m = factors["N_t"] == n
-        a, b = np.bincount(code[m & spiky], minlength=k) > 0, np.bincount(code[m & non_spiky], minlength=k) > 0
+        a, b = _cell_sums(cell, m & spiky) > 0, _cell_sums(cell, m & non_spiky) > 0
         if a.any() and b.any() and (a & b).sum() < (a | b).sum():  # a one-type run is not partial
             out[int(n)] = (int((a & b).sum()), int((a | b).sum()))
     return out
@@ -142,8 +141,8 @@ def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95
     their rows; rows without a ``seed`` are their own pile.  Returns {name: (low, high)} for the
     names of :func:`trends` that are finite on ``rows``; deterministic for a given ``seed``.
     """
-    r, factors, spiky, non_spiky = _columns(rows)
-    names = [k for k, v in _trends_of(r, factors, spiky, non_spiky).items() if np.isfinite(v)]
+    r, factors, spiky, non_spiky, cell = _columns(rows)
+    names = [k for k, v in _trends_of(r, factors, spiky, non_spiky, cell).items() if np.isfinite(v)]
     if not names or n_boot < 1:
         return {}
     piles: dict = {}
@@ -157,7 +156,7 @@ def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95
     draws = {k: np.full(n_boot, np.nan) for k in names}
     for b in range(n_boot):
         idx = np.concatenate([st[j] for st in strata.values() for j in rng.integers(len(st), size=len(st))])
-        t = _trends_of(r[idx], {k: v[idx] for k, v in factors.items()}, spiky[idx], non_spiky[idx])
+        t = _trends_of(r[idx], {k: v[idx] for k, v in factors.items()}, spiky[idx], non_spiky[idx], cell[idx])
         for k in names:
             draws[k][b] = t.get(k, np.nan)
     q = 100 * (1 - level) / 2
