@@ -311,6 +311,13 @@ def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
     return res
 
 
+def _bars(mean, std):
+    """Error bars of mean +- std, the lower one cut at 0: a picking ratio is never negative, and
+    a cell of mostly zeros with one large pick has a std above its mean."""
+    mean, std = np.asarray(mean, float), np.asarray(std, float)
+    return np.stack([np.minimum(std, mean), std])
+
+
 def _plot(rows, path):
     plt = pyplot()
     if plt is None:
@@ -330,7 +337,8 @@ def _plot(rows, path):
                          and int(r["n_targets"]) == nt and int(r["grain_type"]) == c]
                     ax.plot(np.full(len(v), c) + np.linspace(-0.15, 0.15, len(v)), v, ".", color="0.6", ms=3)
                     if v:
-                        ax.errorbar([c], [np.mean(v)], yerr=[np.std(v)], fmt="o", color="C0", capsize=3)
+                        ax.errorbar([c], [np.mean(v)], yerr=_bars([np.mean(v)], [np.std(v)]), fmt="o",
+                                    color="C0", capsize=3)
                 ax.set_title(f"{tt}, N_t = {nt}, N_g = {ngs_all[0]}", fontsize=8)
                 ax.set_xlabel("grain type N_c (grey: replicas)", fontsize=8)
                 ax.set_xticks(types)
@@ -344,7 +352,7 @@ def _plot(rows, path):
                          and int(r["n_targets"]) == nt and int(r["grain_type"]) == c and int(r["n_grains"]) == ng]
                     m.append(np.mean(v) if v else np.nan)
                     s.append(np.std(v) if v else np.nan)
-                ax.errorbar(ngs_all, m, yerr=s, fmt="o-", ms=3, capsize=2, label=f"type {c}")
+                ax.errorbar(ngs_all, m, yerr=_bars(m, s), fmt="o-", ms=3, capsize=2, label=f"type {c}")
             ax.set_title(f"{tt}, N_t = {nt}", fontsize=8)
             pad = 0.1 * (ngs_all[-1] - ngs_all[0])  # every panel on the grid's N_g axis, a cell not run yet left empty
             ax.set_xlim(ngs_all[0] - pad, ngs_all[-1] + pad)
@@ -352,6 +360,7 @@ def _plot(rows, path):
             ax.set_xlabel("N_g", fontsize=8)
             if j == 0:
                 ax.set_ylabel("Pick / N_t")
+    axes[0][0].set_ylabel("Pick / N_t (mean, std cut at 0)")
     if len(ngs_all) > 1:
         axes[0][0].legend(fontsize=6)
     fig.tight_layout()
