@@ -623,6 +623,22 @@ def test_pick_is_deterministic_and_healthy():
     np.testing.assert_array_equal(r1.picked, r1.target_link_pos[..., 2].min(1) > r1.rim_height + 0.005)
 
 
+def test_a_pick_is_the_same_from_the_disk_cache_and_after_other_picks(tmp_path):
+    """What the resumable grid relies on: a worker that loads a pile from disk, or that picked other
+    cells before, picks what a fresh process that built the pile picks."""
+    w = World("fast", cache_dir=tmp_path)
+    pile = w.pile(0, "spiky", 8)
+    params = PickParams(GrainSpec(4), grain_count=15)
+    w.pick(pile, PickParams(GrainSpec(0), grain_count=20), seed=1)  # other cells first, another pile too
+    w.pick(w.pile(1, "spiky", 8), PickParams(GrainSpec(2), grain_count=15), seed=2)
+    r1 = w.pick(pile, params, seed=3)
+    w2 = World("fast", cache_dir=tmp_path)
+    r2 = w2.pick(w2.pile(0, "spiky", 8), params, seed=3)
+    assert w2.pile_misses == 0  # read from disk, not built again
+    np.testing.assert_array_equal(r1.final_qpos, r2.final_qpos)
+    assert r1.sim_time == r2.sim_time and r1.grains_lifted == r2.grains_lifted
+
+
 def test_magnet_off_picks_nothing():
     w = World("fast")
     pile = w.pile(0, "spiky", 8)
