@@ -552,22 +552,24 @@ def test_picking_grid_plot_puts_every_panel_on_the_grids_grain_axis(tmp_path):
         plt.close(fig)
 
 
-def test_picking_grid_plot_cuts_the_lower_error_bar_at_zero(tmp_path):
+def test_picking_grid_plot_cuts_the_error_bars_to_the_ratios_range(tmp_path):
     """A cell of mostly zeros and one large pick has a std above its mean: its lower bar stops at
-    0 (a picking ratio is never negative), its upper bar is the whole std."""
+    0 (a picking ratio is never negative), its upper bar is the whole std; a cell of whole nests
+    and one small pick has its upper bar stop at 1."""
     pytest.importorskip("matplotlib")
     import matplotlib.pyplot as plt
 
     from tangle_gym.experiments.picking_grid import _plot
 
-    v = (0.0, 0.0, 0.0, 0.8)  # mean 0.2, std 0.346
-    for ngs in ((50,), (50, 100)):  # the one-grain-count panel and the grid panel
-        rows = [dict(target_type="spiky", n_targets=50, n_grains=ng, grain_type=4, picking_ratio=x)
-                for ng in ngs for x in v]
-        fig = _plot(rows, tmp_path / "grid.png")
-        try:
-            ys = np.concatenate([np.asarray(seg)[:, 1] for c in fig.axes[0].containers
-                                 for seg in c.lines[2][0].get_segments()])
-            assert ys.min() == pytest.approx(0.0) and ys.max() == pytest.approx(0.2 + np.std(v))
-        finally:
-            plt.close(fig)
+    for v, lo, hi in (((0.0, 0.0, 0.0, 0.8), 0.0, 0.2 + np.std((0, 0, 0, 0.8))),  # mean 0.2, std 0.346
+                      ((1.0, 1.0, 1.0, 0.2), 0.8 - np.std((1, 1, 1, 0.2)), 1.0)):
+        for ngs in ((50,), (50, 100)):  # the one-grain-count panel and the grid panel
+            rows = [dict(target_type="spiky", n_targets=50, n_grains=ng, grain_type=4, picking_ratio=x)
+                    for ng in ngs for x in v]
+            fig = _plot(rows, tmp_path / "grid.png")
+            try:
+                ys = np.concatenate([np.asarray(seg)[:, 1] for c in fig.axes[0].containers
+                                     for seg in c.lines[2][0].get_segments()])
+                assert ys.min() == pytest.approx(lo) and ys.max() == pytest.approx(hi)
+            finally:
+                plt.close(fig)

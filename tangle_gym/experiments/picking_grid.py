@@ -312,10 +312,10 @@ def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
 
 
 def _bars(mean, std):
-    """Error bars of mean +- std, the lower one cut at 0: a picking ratio is never negative, and
-    a cell of mostly zeros with one large pick has a std above its mean."""
+    """Error bars of mean +- std cut to [0, 1], the range of a picking ratio: a cell of mostly zeros
+    with one whole-nest pick has a std above its mean (and one of whole nests, below 1 - mean)."""
     mean, std = np.asarray(mean, float), np.asarray(std, float)
-    return np.stack([np.minimum(std, mean), std])
+    return np.stack([np.minimum(std, mean), np.minimum(std, 1 - mean)])
 
 
 def _plot(rows, path):
@@ -360,7 +360,7 @@ def _plot(rows, path):
             ax.set_xlabel("N_g", fontsize=8)
             if j == 0:
                 ax.set_ylabel("Pick / N_t")
-    axes[0][0].set_ylabel("Pick / N_t (mean, std cut at 0)")
+    axes[0][0].set_ylabel("Pick / N_t (mean, std cut to [0, 1])")
     if len(ngs_all) > 1:
         axes[0][0].legend(fontsize=6)
     fig.tight_layout()
