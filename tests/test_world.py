@@ -754,12 +754,14 @@ def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_mod
     params = PickParams(GrainSpec(4), grain_count=15)
     w_on, w_off = World(on), World(off)
     pile = w_off.pile(0, "spiky", 12)
-    r_off = w_off.pick(pile, params, seed=1)  # 8 of the 12 frozen, 4 picked (the "chord" pile, session 17)
+    # how many freeze is the chaotic pick's, so the machine's: 8 of the 12 frozen and 4 picked on
+    # session 17's machine, 1 and 11 on session 23's (README, "Determinism, and its limit")
+    r_off = w_off.pick(pile, params, seed=1)
     pile_on = dataclasses.replace(pile, key=on.pile_key(12, "spiky", 0))
     scene = w_on.scene(pile_on, params)
     contype, body_contype = scene.model.geom_contype.copy(), scene.model.body_contype.copy()
     r_on = w_on.pick(pile_on, params, seed=1)
-    assert r_on.left_behind.sum() >= 3 and r_on.picked.any()  # the test would pass vacuously if nothing froze
+    assert r_on.left_behind.any() and r_on.picked.any()  # the test would pass vacuously if nothing froze
     assert not (r_on.left_behind & r_on.picked).any()
     assert (r_on.target_link_pos[r_on.left_behind][..., 2].min(axis=1) < on.container.height).all()
     np.testing.assert_array_equal(r_on.picked, r_off.picked)
