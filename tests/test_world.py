@@ -406,7 +406,19 @@ def test_health_monitor_flags_bad_states():
     d.qpos[a:a + 3] = [1.0, 0, 0.01]
     mujoco.mj_forward(sc.model, d)
     mon.begin(d, "escaped")
-    assert mon.end(d).escaped == 1
+    h = mon.end(d)
+    assert h.escaped == 1 and h.escaped_bodies == "g0 at (1.000, 0.000, 0.010)", h
+    assert HealthReport([h]).problems == ["escaped: escaped=1 (g0 at (1.000, 0.000, 0.010))"]
+    five = build_scene(CFG, [GrainSpec(0)] * 5)  # the report names the first three, counts the rest
+    d5 = mujoco.MjData(five.model)
+    for k, q in enumerate(five.grain_qadr):
+        d5.qpos[q:q + 4] = [0.1 * k, 0.7, 0.01, 1]
+    mujoco.mj_forward(five.model, d5)
+    m5 = HealthMonitor(five)
+    m5.begin(d5, "escaped")
+    h5 = m5.end(d5)
+    assert h5.escaped == 5 and h5.escaped_bodies == ("g0 at (0.000, 0.700, 0.010), g1 at (0.100, 0.700, 0.010), "
+                                                    "g2 at (0.200, 0.700, 0.010) and 2 more"), h5
     d.qpos[a:a + 3] = [CFG.container.diameter / 2 + 0.001, 0, 0.01]  # inside the wall ring
     mujoco.mj_forward(sc.model, d)
     mon.begin(d, "wall")

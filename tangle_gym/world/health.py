@@ -19,6 +19,8 @@ import numpy as np
 __all__ = ["PhaseHealth", "HealthReport", "HealthMonitor", "segment_box_distance"]
 
 _WARNING_NAMES = [w.name for w in sorted(mujoco.mjtWarning.__members__.values(), key=int) if w.name != "mjNWARNING"]
+#: how many escaped bodies a phase's report names
+_NAMED_ESCAPES = 3
 #: the warnings on which MuJoCo resets the state by itself (and only logs)
 _RESETS = [int(getattr(mujoco.mjtWarning, f"mjWARN_BAD{x}")) for x in ("QPOS", "QVEL", "QACC")]
 
@@ -56,6 +58,9 @@ class PhaseHealth:
     max_speed: float = 0.0
     speed_blowup: bool = False
     escaped: int = 0
+    #: the first few bodies outside the world box at the end of the phase, by name with their
+    #: position (m): ``g28 at (-0.501, -0.035, -0.003)``; empty when none escaped
+    escaped_bodies: str = ""
     below_floor: int = 0
     grains_in_wall: int = 0
     #: strands with a point of a stem's centre line past the container wall's mid-plane (below
@@ -141,7 +146,9 @@ class HealthReport:
                 ratio, pair = p.alarm_ratio
                 bits.append(f"penetration_exceeded ({ratio:.2f}: {pair or '?'}"
                             + (", geometric)" if p.penetration_reading == "geometry" else ")"))
-            bits += [f"{n}={getattr(p, n)}" for n in ("escaped", "below_floor", "grains_in_wall", "targets_in_wall") if getattr(p, n)]
+            if p.escaped:
+                bits.append(f"escaped={p.escaped}" + (f" ({p.escaped_bodies})" if p.escaped_bodies else ""))
+            bits += [f"{n}={getattr(p, n)}" for n in ("below_floor", "grains_in_wall", "targets_in_wall") if getattr(p, n)]
             out.append(f"{p.phase}: " + ", ".join(bits))
         return out
 
@@ -316,6 +323,12 @@ class HealthMonitor:
         if np.all(np.isfinite(x)):
             outside = (np.abs(x[:, 0]) > c.world_half_width) | (np.abs(x[:, 1]) > c.world_half_width) | (x[:, 2] > c.world_height)
             p.escaped = int(outside.sum())
+            m = self.scene.model
+            p.escaped_bodies = ", ".join(
+                f"{mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(b)) or f'body{b}'} at ({x[i, 0]:.3f}, {x[i, 1]:.3f}, {x[i, 2]:.3f})"
+                for i, b in zip(np.flatnonzero(outside)[:_NAMED_ESCAPES], self.dyn_bodies[outside][:_NAMED_ESCAPES]))
+            if p.escaped > _NAMED_ESCAPES:
+                p.escaped_bodies += f" and {p.escaped - _NAMED_ESCAPES} more"
             p.below_floor = int((x[:, 2] < self.floor_z - 0.002).sum())
         sc = self.scene
         if sc.n_grains and self._line_grain.size:
