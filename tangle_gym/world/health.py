@@ -219,10 +219,14 @@ class HealthMonitor:
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
         if name:
             return name
-        body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or f"body{m.geom_bodyid[g]}"
+        body = self.body_label(int(m.geom_bodyid[g]))
         if g in self._target_geoms:  # a link's first geom is its stem, the others its spikes
             return f"{body} {'stem' if g == m.body_geomadr[m.geom_bodyid[g]] else 'spike'}"
         return body
+
+    def body_label(self, b: int) -> str:
+        """Body ``b``'s name (``t3_5``, ``g7``, ...), or ``body<b>`` for an unnamed one."""
+        return mujoco.mj_id2name(self.scene.model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
 
     def begin(self, data, phase: str):
         self._phase = PhaseHealth(phase, penetration_reading=self.cfg.penetration_depth)
@@ -323,10 +327,8 @@ class HealthMonitor:
         if np.all(np.isfinite(x)):
             outside = (np.abs(x[:, 0]) > c.world_half_width) | (np.abs(x[:, 1]) > c.world_half_width) | (x[:, 2] > c.world_height)
             p.escaped = int(outside.sum())
-            m = self.scene.model
-            p.escaped_bodies = ", ".join(
-                f"{mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(b)) or f'body{b}'} at ({x[i, 0]:.3f}, {x[i, 1]:.3f}, {x[i, 2]:.3f})"
-                for i, b in zip(np.flatnonzero(outside)[:_NAMED_ESCAPES], self.dyn_bodies[outside][:_NAMED_ESCAPES]))
+            p.escaped_bodies = ", ".join(f"{self.body_label(int(self.dyn_bodies[i]))} at ({x[i, 0]:.3f}, {x[i, 1]:.3f}, {x[i, 2]:.3f})"
+                                         for i in np.flatnonzero(outside)[:_NAMED_ESCAPES])
             if p.escaped > _NAMED_ESCAPES:
                 p.escaped_bodies += f" and {p.escaped - _NAMED_ESCAPES} more"
             p.below_floor = int((x[:, 2] < self.floor_z - 0.002).sum())
