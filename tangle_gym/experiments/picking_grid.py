@@ -328,6 +328,10 @@ def _plot(rows, path):
                              sharey=True)
     ngs_all = sorted({int(r["n_grains"]) for r in rows})
     types = sorted({int(r["grain_type"]) for r in rows})
+
+    def ylabel(i):  # the top row's says what the bars are
+        return "Pick / N_t (mean, std cut to [0, 1])" if i == 0 else "Pick / N_t"
+
     for i, tt in enumerate(tts):
         for j, nt in enumerate(nts):
             ax = axes[i][j]
@@ -343,7 +347,7 @@ def _plot(rows, path):
                 ax.set_xlabel("grain type N_c (grey: replicas)", fontsize=8)
                 ax.set_xticks(types)
                 if j == 0:
-                    ax.set_ylabel("Pick / N_t")
+                    ax.set_ylabel(ylabel(i))
                 continue
             for c in types:
                 m, s = [], []
@@ -359,8 +363,7 @@ def _plot(rows, path):
             ax.set_xticks(ngs_all)
             ax.set_xlabel("N_g", fontsize=8)
             if j == 0:
-                ax.set_ylabel("Pick / N_t")
-    axes[0][0].set_ylabel("Pick / N_t (mean, std cut to [0, 1])")
+                ax.set_ylabel(ylabel(i))
     if len(ngs_all) > 1:
         axes[0][0].legend(fontsize=6)
     fig.tight_layout()
