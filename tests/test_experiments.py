@@ -552,6 +552,24 @@ def test_picking_grid_plot_puts_every_panel_on_the_grids_grain_axis(tmp_path):
         plt.close(fig)
 
 
+def test_picking_grid_plot_labels_each_rows_y_axis_once(tmp_path):
+    """The first column carries the y labels: the top row's says what the bars are, the other
+    rows' the plain quantity; the other columns share the y axis and have none."""
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from tangle_gym.experiments.picking_grid import _plot
+
+    rows = [dict(target_type=tt, n_targets=nt, n_grains=ng, grain_type=c, picking_ratio=0.1 * c)
+            for tt in ("spiky", "non-spiky") for nt in (50, 100) for ng in (50, 100) for c in (0, 4)]
+    fig = _plot(rows, tmp_path / "grid.png")
+    try:
+        labels = [ax.get_ylabel() for ax in fig.axes]  # row by row: non-spiky first (sorted)
+        assert labels == ["Pick / N_t (mean, std cut to [0, 1])", "", "Pick / N_t", ""]
+    finally:
+        plt.close(fig)
+
+
 def test_picking_grid_plot_cuts_the_error_bars_to_the_ratios_range(tmp_path):
     """A cell of mostly zeros and one large pick has a std above its mean: its lower bar stops at
     0 (a picking ratio is never negative), its upper bar is the whole std; a cell of whole nests
