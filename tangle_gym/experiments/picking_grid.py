@@ -329,12 +329,11 @@ def _plot(rows, path):
     ngs_all = sorted({int(r["n_grains"]) for r in rows})
     types = sorted({int(r["grain_type"]) for r in rows})
 
-    def ylabel(i):  # the top row's says what the bars are
-        return "Pick / N_t (mean, std cut to [0, 1])" if i == 0 else "Pick / N_t"
-
     for i, tt in enumerate(tts):
         for j, nt in enumerate(nts):
             ax = axes[i][j]
+            if j == 0:  # the first column's y labels; the top row's says what the bars are
+                ax.set_ylabel("Pick / N_t (mean, std cut to [0, 1])" if i == 0 else "Pick / N_t")
             if len(ngs_all) == 1:  # one grain count: the ratio against N_c, one marker per replica
                 for c in types:
                     v = [float(r["picking_ratio"]) for r in rows if r["target_type"] == tt
@@ -346,8 +345,6 @@ def _plot(rows, path):
                 ax.set_title(f"{tt}, N_t = {nt}, N_g = {ngs_all[0]}", fontsize=8)
                 ax.set_xlabel("grain type N_c (grey: replicas)", fontsize=8)
                 ax.set_xticks(types)
-                if j == 0:
-                    ax.set_ylabel(ylabel(i))
                 continue
             for c in types:
                 m, s = [], []
@@ -362,8 +359,6 @@ def _plot(rows, path):
             ax.set_xlim(ngs_all[0] - pad, ngs_all[-1] + pad)
             ax.set_xticks(ngs_all)
             ax.set_xlabel("N_g", fontsize=8)
-            if j == 0:
-                ax.set_ylabel(ylabel(i))
     if len(ngs_all) > 1:
         axes[0][0].legend(fontsize=6)
     fig.tight_layout()
