@@ -2,6 +2,7 @@ import csv
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from tangle_gym.experiments.fitting import compare_table, fit_exponential, fit_power
 from tangle_gym.world import default_config
@@ -503,6 +504,28 @@ def test_trend_intervals_resample_whole_piles():
     lo, hi = ci["N_c"]
     assert 0 < lo < t["N_c"] < hi and "N_t" not in ci  # N_t does not vary: no interval
     assert trend_intervals(rows, n_boot=400) == ci  # deterministic
+
+
+def test_cell_mean_trends_are_the_rank_correlation_of_the_cells_mean_ratios():
+    """Picks of none tie in the rows' ranks: a pile type that mostly lifts none at few targets and
+    a little at many gives a positive rho of the picks with N_t even where the cells' mean ratio
+    falls with N_t (the paper's bars); the cell-means trend is rho over the cells' means."""
+    from tangle_gym.experiments.picking_grid import trend_intervals, trends
+
+    rows = []
+    for nt, ratios in ((50, [0.0] * 9 + [0.9]), (200, [0.02] * 10)):  # means 0.09 and 0.02
+        for c in range(5):
+            rows += [dict(grain_type=c, target_type="spiky", n_targets=nt, n_grains=50, seed=k,
+                          picking_ratio=x + 0.001 * c) for k, x in enumerate(ratios)]
+    t = trends(rows)
+    assert t["N_t"] > 0.5 and t["N_t, cell means"] < -0.5
+    keys = sorted({(x["grain_type"], x["n_targets"]) for x in rows})
+    means = [np.mean([x["picking_ratio"] for x in rows if (x["grain_type"], x["n_targets"]) == k]) for k in keys]
+    assert t["N_t, cell means"] == pytest.approx(stats.spearmanr([k[1] for k in keys], means)[0])
+    assert t["N_c, cell means"] == pytest.approx(stats.spearmanr([k[0] for k in keys], means)[0])
+    assert np.isnan(t["N_g, cell means"])  # N_g does not vary
+    lo, hi = trend_intervals(rows, n_boot=200)["N_t, cell means"]
+    assert lo <= t["N_t, cell means"] <= hi
 
 
 def test_spiky_minus_non_spiky_compares_the_same_cells_on_a_partial_grid(tmp_path, capsys):

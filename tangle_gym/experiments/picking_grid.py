@@ -20,7 +20,8 @@ differences with their 95 % intervals, overall, per target type and per (N_t, N_
 ``--quick``: types 0, 2, 4, N_t in {10, 20}, N_g in {10, 20}, 2 replicas.  Prints the mean and
 std of Pick/N_t per cell and the paper's trends (higher N_c and more grains pick more, more
 targets lower the ratio, spiky above non-spiky except at N_t = 50) as measured rank
-correlations, each with a 95 % bootstrap interval that resamples whole piles; writes
+correlations (of the picks, and of the cells' mean ratios, as the paper's bars show them), each
+with a 95 % bootstrap interval that resamples whole piles; writes
 ``picking_grid.png`` shaped like Fig. 3B.  With a pile cache (``--cache-dir`` or
 ``$TANGLE_GYM_CACHE``) it also judges the rows' piles again as the cache holds them now and
 prints the trends without the unhealthy rows and the rows on piles flagged now.
@@ -79,12 +80,15 @@ _FACTORS = (("grain_type", "N_c"), ("n_grains", "N_g"), ("n_targets", "N_t"))
 
 def _columns(rows):
     """The columns :func:`trends` reads, as arrays: ratio, {factor name: values}, spiky and
-    non-spiky masks, and each row's (N_c, N_g) cell as an integer code."""
+    non-spiky masks, each row's (N_c, N_g) cell as an integer code, and each row's whole cell
+    (target type, N_c, N_g, N_t) as an integer code."""
     tt = np.array([x["target_type"] for x in rows])
     factors = {name: np.array([float(x[k]) for x in rows]) for k, name in _FACTORS}
     _, cell = np.unique(np.stack([factors["N_c"], factors["N_g"]], axis=1), axis=0, return_inverse=True)
+    _, whole = np.unique(np.stack([tt == "spiky", factors["N_c"], factors["N_g"], factors["N_t"]], axis=1), axis=0,
+                         return_inverse=True)
     return (np.array([float(x["picking_ratio"]) for x in rows]), factors, tt == "spiky", tt == "non-spiky",
-            np.asarray(cell).ravel())
+            np.asarray(cell).ravel(), np.asarray(whole).ravel())
 
 
 def _cell_sums(cell, mask, weights=None):
@@ -93,10 +97,21 @@ def _cell_sums(cell, mask, weights=None):
                        minlength=int(cell.max()) + 1 if cell.size else 0)
 
 
-def _trends_of(r, factors, spiky, non_spiky, cell) -> dict:
+def _rho(v, r) -> float:
+    """Spearman's rho of ``r`` with ``v``; nan where either does not vary."""
+    return stats.spearmanr(v, r)[0] if len(v) > 1 and np.ptp(v) > 0 and np.ptp(r) > 0 else float("nan")
+
+
+def _trends_of(r, factors, spiky, non_spiky, cell, whole) -> dict:
     """:func:`trends` of columns (:func:`_columns`)."""
-    out = {name: stats.spearmanr(v, r)[0] if np.ptp(v) > 0 and np.ptp(r) > 0 else float("nan")
-           for name, v in factors.items()}
+    out = {name: _rho(v, r) for name, v in factors.items()}
+    # the same of the cells' mean ratios, as the paper's bars show them: a row's rank counts every
+    # pick of none as a tie, and a pile type that mostly lifts none (spiky at small N_t) sways it
+    n_whole = np.bincount(whole)
+    ran = n_whole > 0
+    means = np.bincount(whole, weights=r)[ran] / n_whole[ran]
+    for name, v in factors.items():
+        out[f"{name}, cell means"] = _rho(np.bincount(whole, weights=v)[ran] / n_whole[ran], means)
     nt = factors["N_t"]
     for n in np.unique(nt):
         sp, ns = (nt == n) & spiky, (nt == n) & non_spiky
@@ -110,8 +125,10 @@ def _trends_of(r, factors, spiky, non_spiky, cell) -> dict:
 
 
 def trends(rows) -> dict:
-    """Spearman rank correlations of the picking ratio with N_c, N_g and N_t (all rows), and the
-    spiky minus non-spiky difference per N_t: the mean over the (N_c, N_g) cells that both target
+    """Spearman rank correlations of the picking ratio with N_c, N_g and N_t, over all rows (keys
+    ``"N_c"`` ...) and over the mean ratios of the cells (target type, N_c, N_g, N_t) that ran
+    (``"N_c, cell means"`` ...: the trend as the paper's bars of cell means show it, which picks of
+    none, tied in the rows' ranks, do not sway), and the spiky minus non-spiky difference per N_t: the mean over the (N_c, N_g) cells that both target
     types ran of the difference of their cell means (on a grid with equal replicas a cell, the
     difference of the two means; on a partial grid it compares like with like, where the raw
     means would compare different cells)."""
@@ -122,7 +139,7 @@ def unmatched_cells(rows) -> dict:
     """{N_t: (cells both target types ran, cells either ran)} for each N_t where both target types
     ran but not the same (N_c, N_g) cells: its spiky minus non-spiky difference covers only part
     of its cells, and the pooled trends mix cells that one target type has not run."""
-    _, factors, spiky, non_spiky, cell = _columns(rows)
+    _, factors, spiky, non_spiky, cell, _ = _columns(rows)
     out = {}
     for n in np.unique(factors["N_t"]):
         m = factors["N_t"] == n
@@ -141,8 +158,8 @@ def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95
     their rows; rows without a ``seed`` are their own pile.  Returns {name: (low, high)} for the
     names of :func:`trends` that are finite on ``rows``; deterministic for a given ``seed``.
     """
-    r, factors, spiky, non_spiky, cell = _columns(rows)
-    names = [k for k, v in _trends_of(r, factors, spiky, non_spiky, cell).items() if np.isfinite(v)]
+    r, factors, spiky, non_spiky, cell, whole = _columns(rows)
+    names = [k for k, v in _trends_of(r, factors, spiky, non_spiky, cell, whole).items() if np.isfinite(v)]
     if not names or n_boot < 1:
         return {}
     piles: dict = {}
@@ -156,7 +173,8 @@ def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95
     draws = {k: np.full(n_boot, np.nan) for k in names}
     for b in range(n_boot):
         idx = np.concatenate([st[j] for st in strata.values() for j in rng.integers(len(st), size=len(st))])
-        t = _trends_of(r[idx], {k: v[idx] for k, v in factors.items()}, spiky[idx], non_spiky[idx], cell[idx])
+        t = _trends_of(r[idx], {k: v[idx] for k, v in factors.items()}, spiky[idx], non_spiky[idx], cell[idx],
+                        whole[idx])
         for k in names:
             draws[k][b] = t.get(k, np.nan)
     q = 100 * (1 - level) / 2
@@ -170,7 +188,8 @@ def _print_trends(rows, t: dict):
     partial = unmatched_cells(rows)
     for k, v in t.items():
         if not np.isfinite(v):
-            print(f"  {k}: n/a (the factor or the ratio does not vary here)")
+            if not k.endswith("cell means"):  # said once, of the rows
+                print(f"  {k}: n/a (the factor or the ratio does not vary here)")
         else:
             print(f"  {k}: {v:+.3f}" + (f"  (95 % interval over piles: {ci[k][0]:+.3f} to {ci[k][1]:+.3f})"
                                         if k in ci else ""))
@@ -200,8 +219,8 @@ def report(rows, out: Path):
                                      + (f" [{whole}/{len(v)} whole]" if whole else ""))
                 print(f"    type {c}: " + ("  ".join(cells) or "not run"))
     t = trends(rows)
-    print("\npaper's trends, as measured here (Spearman rho of the ratio with each factor; paper: N_c > 0, "
-          "N_g > 0, N_t < 0; spiky above non-spiky except at N_t = 50):")
+    print("\npaper's trends, as measured here (Spearman rho of the ratio with each factor, over the picks and "
+          "over the cells' mean ratios; paper: N_c > 0, N_g > 0, N_t < 0; spiky above non-spiky except at N_t = 50):")
     _print_trends(rows, t)
     _plot(rows, out / "picking_grid.png")
     return t
