@@ -520,3 +520,20 @@ def test_packing_vs_error_pairs_seeds_skips_strand_knobs_and_resumes(tmp_path, c
     out.write_text(text.replace(rows[2]["packing_fraction"], "0.99999") if rows[2]["setting"] == "preset fast" else text)
     table = main(argv + ["--report-only"])
     assert [t["setting"] for t in table] == ["reference"]
+
+
+def test_grain_reach_repeats_the_grid_episode_and_counts_touched_strands(capsys):
+    from grain_reach import main
+
+    from tangle_gym.experiments import picking_grid
+
+    main(["--preset", "fast", "--nt", "10", "--ng", "10", "--seeds", "2", "--target-type", "non-spiky"])
+    rows = [ln.split() for ln in capsys.readouterr().out.splitlines()[-2:]]
+    for s, row in enumerate(rows):
+        nt, touched, share, lift, lift_share, picked = (int(row[1]), int(row[3]), float(row[4]), int(row[5]),
+                                                        float(row[6]), int(row[7]))
+        assert int(row[2]) == s and nt == 10 and 0 < touched <= nt and 0 <= lift <= nt and 0 <= picked <= nt
+        assert share == pytest.approx(touched / nt, abs=1e-3) and lift_share == pytest.approx(lift / nt, abs=1e-3)
+        assert 0.0 < float(row[8]) < 0.2 and np.isfinite(float(row[9]))  # pile top inside the container; depth
+        # the grid's own episode: the same pick as the grid's row of this task
+        assert picking_grid.replica(4, "non-spiky", 10, 10, s, s, "fast")["picked"] == picked

@@ -156,7 +156,7 @@ def _plot(rows, fit, path):
     if plt is None:
         return
     panels = [s for s in ("types", "mass", "ratio") if any(r["sweep"] == s for r in rows)] or ["types"]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels), 3.6), squeeze=False)
     for ax, sweep in zip(axes[0], panels):
         if sweep == "types":
             for i, mat in enumerate(sorted({r["material"] for r in rows if r["sweep"] in ("types", "materials")})):
@@ -176,7 +176,7 @@ def _plot(rows, fit, path):
                 ax.errorbar(xs, m, yerr=s, fmt="o-", ms=3, capsize=3, label=f"ours, type {c} acrylic")
             ax.set_xlabel("granular mass (g)" if sweep == "mass" else "container / grain diameter")
         ax.set_ylabel("packing fraction")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # beside the panel: curves fill it
     fig.tight_layout()
     save_figure(fig, path)
 

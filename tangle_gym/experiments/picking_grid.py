@@ -47,6 +47,13 @@ RESULT_FIELDS = ["picked", "picking_ratio", "grains_lifted", "healthy", "problem
 _WORLDS: dict = {}
 
 
+def grid_pick_params(grain_type: int, n_grains: int) -> PickParams:
+    """The scripted pick of every grid episode: ``n_grains`` steel grains of ``grain_type`` dropped
+    0.1 m above the pile, the magnet energised on full contact, 0.1 s dwell."""
+    return PickParams(GrainSpec(int(grain_type), material="steel"), grain_count=int(n_grains),
+                      drop_height=0.1, energise_delay=0.0, dwell=0.1)
+
+
 def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset, config_key=None,
             cache_dir=None) -> dict:
     """One pick; worlds (and their pile caches) are kept per worker process."""
@@ -56,8 +63,7 @@ def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset,
         _WORLDS[key] = World(cfg, cache_dir=cache_dir)
     w = _WORLDS[key]
     pile = w.pile(int(seed), target_type, int(n_targets))
-    r = w.pick(pile, PickParams(GrainSpec(int(grain_type), material="steel"), grain_count=int(n_grains),
-                                drop_height=0.1, energise_delay=0.0, dwell=0.1), seed=int(seed))
+    r = w.pick(pile, grid_pick_params(grain_type, n_grains), seed=int(seed))
     return dict(picked=r.n_picked, picking_ratio=round(r.picking_ratio, 5), grains_lifted=r.grains_lifted,
                 healthy=int(r.health.ok and pile.health.ok), problems="; ".join(pile.health.problems + r.health.problems),
                 sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2))

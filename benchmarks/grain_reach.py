@@ -1,0 +1,81 @@
+"""How many strands do the grains touch, against the number of targets?  A probe of the grid's picks.
+
+Run: python benchmarks/grain_reach.py [--target-type spiky non-spiky] [--nt 50 200] [--ng 50]
+                                      [--grain-type 4] [--seeds 3] [--first-seed 0] [--preset default]
+                                      [--cache-dir DIR]
+
+It runs the picking grid's own episode (``picking_grid.grid_pick_params``, pile seed = pick seed
+= replica), so on the machine that ran the grid it repeats the grid's rows, and samples the
+contacts every few steps (the world's observer).  Per pick it prints: the strands that a grain
+touches at the end of the approach (when the magnet is on the cluster), the most strands touched
+at once in the lift, both also as a share of N_t, the strands picked, the pile's top (95th
+percentile of the link centres' heights at the drop's first sample, m) and how deep below it the grains' median
+centre sits at the end of the approach (m).  If the grains touch a fixed share of the strands, a
+pick lifts a fixed share (the ratio does not fall with N_t); if a fixed number, the ratio falls.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from tangle_gym.experiments.picking_grid import grid_pick_params
+from tangle_gym.world import World
+
+
+def touch_sampler(stats: dict):
+    """An observer adding, per phase, samples of (strands touched by a grain, median grain centre
+    height, 95th percentile of the link centres' heights; m)."""
+    fixed = {}
+
+    def observe(phase, scene, d):
+        m, n = scene.model, d.ncon
+        if fixed.get("scene") is not scene:
+            strand = np.full(m.nbody, -1)
+            for i, row in enumerate(scene.target_bodies):
+                strand[row] = i
+            grain = np.zeros(m.nbody, bool)
+            grain[scene.grain_body] = True
+            fixed.update(scene=scene, strand=strand, grain=grain)
+        strand, grain = fixed["strand"], fixed["grain"]
+        b1, b2 = m.geom_bodyid[d.contact.geom1[:n]], m.geom_bodyid[d.contact.geom2[:n]]
+        hit = np.concatenate([strand[b2][grain[b1]], strand[b1][grain[b2]]])
+        stats.setdefault(phase, []).append((len(np.unique(hit[hit >= 0])),
+                                            float(np.median(d.xipos[scene.grain_body, 2])),
+                                            float(np.percentile(d.xipos[scene.target_bodies.ravel(), 2], 95))))
+    return observe
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--target-type", nargs="+", default=["spiky", "non-spiky"])
+    ap.add_argument("--nt", type=int, nargs="+", default=[50, 200])
+    ap.add_argument("--ng", type=int, default=50)
+    ap.add_argument("--grain-type", type=int, default=4)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
+    ap.add_argument("--cache-dir", default=None)
+    a = ap.parse_args(argv)
+    world = World(a.preset, cache_dir=a.cache_dir)
+    print(f"command: python benchmarks/grain_reach.py {' '.join(sys.argv[1:] if argv is None else argv)}")
+    print(f"{'targets':>9} {'N_t':>4} {'seed':>4} {'touched':>7} {'share':>6} {'lift max':>8} {'share':>6} "
+          f"{'picked':>6} {'pile top':>8} {'depth':>6} {'healthy':>7} {'wall s':>6}")
+    for tt in a.target_type:
+        for nt in a.nt:
+            for s in range(a.first_seed, a.first_seed + a.seeds):
+                pile = world.pile(s, tt, nt)
+                stats: dict = {}
+                res = world.pick(pile, grid_pick_params(a.grain_type, a.ng), seed=s, observer=touch_sampler(stats))
+                top = stats["drop"][0][2]  # the settled pile, before a grain lands
+                touched, z_grain, _ = stats["approach"][-1] if "approach" in stats else (0, np.nan, np.nan)
+                lift = max((x[0] for x in stats.get("lift", [])), default=0)
+                print(f"{tt:>9} {nt:>4} {s:>4} {touched:>7} {touched / nt:>6.3f} {lift:>8} {lift / nt:>6.3f} "
+                      f"{res.n_picked:>6} {top:>8.3f} {top - z_grain:>6.3f} {str(res.health.ok):>7} "
+                      f"{res.wall_time:>6.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
