@@ -9,9 +9,10 @@ It runs the picking grid's own episode (``picking_grid.grid_pick_params``, pile 
 contacts every few steps (the world's observer).  Per pick it prints: the strands that a grain
 touches at the end of the approach (when the magnet is on the cluster), the most strands touched
 at once in the lift, both also as a share of N_t, the strands picked, the pile's top (95th
-percentile of the link centres' heights at the drop's first sample, m) and how deep below it the grains' median
-centre sits at the end of the approach (m).  If the grains touch a fixed share of the strands, a
-pick lifts a fixed share (the ratio does not fall with N_t); if a fixed number, the ratio falls.
+percentile of the link centres' heights at the drop's first sample, m) and how deep below it the
+grains' median centre sits at the end of the approach (m).  It tells whether a picking ratio that
+does not fall with N_t comes from the grains' reach (the share of the strands they touch) or
+from what becomes of a touched strand (picked / touched; docs/reproduction.md, section 4).
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ import argparse
 import sys
 
 import numpy as np
+
+from bench_world import preset_config
 
 from tangle_gym.experiments.picking_grid import grid_pick_params
 from tangle_gym.world import World
@@ -49,7 +52,8 @@ def touch_sampler(stats: dict):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--preset", default="default")
+    ap.add_argument("--preset", default="default",
+                    help='a preset or a variant of one, e.g. "default:container.height=0.1" (bench_world.py)')
     ap.add_argument("--target-type", nargs="+", default=["spiky", "non-spiky"])
     ap.add_argument("--nt", type=int, nargs="+", default=[50, 200])
     ap.add_argument("--ng", type=int, default=50)
@@ -58,7 +62,7 @@ def main(argv=None) -> int:
     ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     ap.add_argument("--cache-dir", default=None)
     a = ap.parse_args(argv)
-    world = World(a.preset, cache_dir=a.cache_dir)
+    world = World(preset_config(a.preset), cache_dir=a.cache_dir)
     print(f"command: python benchmarks/grain_reach.py {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"{'targets':>9} {'N_t':>4} {'seed':>4} {'touched':>7} {'share':>6} {'lift max':>8} {'share':>6} "
           f"{'picked':>6} {'pile top':>8} {'depth':>6} {'healthy':>7} {'wall s':>6}")
@@ -68,7 +72,7 @@ def main(argv=None) -> int:
                 pile = world.pile(s, tt, nt)
                 stats: dict = {}
                 res = world.pick(pile, grid_pick_params(a.grain_type, a.ng), seed=s, observer=touch_sampler(stats))
-                top = stats["drop"][0][2]  # the settled pile, before a grain lands
+                top = stats["drop"][0][2] if "drop" in stats else np.nan  # the settled pile, before a grain lands
                 touched, z_grain, _ = stats["approach"][-1] if "approach" in stats else (0, np.nan, np.nan)
                 lift = max((x[0] for x in stats.get("lift", [])), default=0)
                 print(f"{tt:>9} {nt:>4} {s:>4} {touched:>7} {touched / nt:>6.3f} {lift:>8} {lift / nt:>6.3f} "
