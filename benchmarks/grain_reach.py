@@ -29,7 +29,8 @@ from tangle_gym.world import World
 
 def touch_sampler(stats: dict):
     """An observer adding, per phase, samples of (strands touched by a grain, median grain centre
-    height, 95th percentile of the link centres' heights; m)."""
+    height in m); at its first sample it also sets ``stats["pile top"]``, the 95th percentile of
+    the link centres' heights (m), before a grain has landed."""
     fixed = {}
 
     def observe(phase, scene, d):
@@ -41,12 +42,12 @@ def touch_sampler(stats: dict):
             grain = np.zeros(m.nbody, bool)
             grain[scene.grain_body] = True
             fixed.update(scene=scene, strand=strand, grain=grain)
+            stats.setdefault("pile top", float(np.percentile(d.xipos[scene.target_bodies.ravel(), 2], 95)))
         strand, grain = fixed["strand"], fixed["grain"]
         b1, b2 = m.geom_bodyid[d.contact.geom1[:n]], m.geom_bodyid[d.contact.geom2[:n]]
         hit = np.concatenate([strand[b2][grain[b1]], strand[b1][grain[b2]]])
         stats.setdefault(phase, []).append((len(np.unique(hit[hit >= 0])),
-                                            float(np.median(d.xipos[scene.grain_body, 2])),
-                                            float(np.percentile(d.xipos[scene.target_bodies.ravel(), 2], 95))))
+                                            float(np.median(d.xipos[scene.grain_body, 2]))))
     return observe
 
 
@@ -72,8 +73,8 @@ def main(argv=None) -> int:
                 pile = world.pile(s, tt, nt)
                 stats: dict = {}
                 res = world.pick(pile, grid_pick_params(a.grain_type, a.ng), seed=s, observer=touch_sampler(stats))
-                top = stats["drop"][0][2] if "drop" in stats else np.nan  # the settled pile, before a grain lands
-                touched, z_grain, _ = stats["approach"][-1] if "approach" in stats else (0, np.nan, np.nan)
+                top = stats.get("pile top", np.nan)
+                touched, z_grain = stats["approach"][-1] if "approach" in stats else (0, np.nan)
                 lift = max((x[0] for x in stats.get("lift", [])), default=0)
                 print(f"{tt:>9} {nt:>4} {s:>4} {touched:>7} {touched / nt:>6.3f} {lift:>8} {lift / nt:>6.3f} "
                       f"{res.n_picked:>6} {top:>8.3f} {top - z_grain:>6.3f} {str(res.health.ok):>7} "

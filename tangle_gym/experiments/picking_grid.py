@@ -134,10 +134,10 @@ def trends(rows) -> dict:
     """Spearman rank correlations of the picking ratio with N_c, N_g and N_t, over all rows (keys
     ``"N_c"`` ...) and over the mean ratios of the cells (target type, N_c, N_g, N_t) that ran
     (``"N_c, cell means"`` ...: the trend as the paper's bars of cell means show it, which picks of
-    none, tied in the rows' ranks, do not sway), and the spiky minus non-spiky difference per N_t: the mean over the (N_c, N_g) cells that both target
-    types ran of the difference of their cell means (on a grid with equal replicas a cell, the
-    difference of the two means; on a partial grid it compares like with like, where the raw
-    means would compare different cells)."""
+    none, tied in the rows' ranks, do not sway), and the spiky minus non-spiky difference per N_t:
+    the mean over the (N_c, N_g) cells that both target types ran of the difference of their cell
+    means (on a grid with equal replicas a cell, the difference of the two means; on a partial
+    grid it compares like with like, where the raw means would compare different cells)."""
     return _trends_of(*_columns(rows))
 
 
