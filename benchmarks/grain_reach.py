@@ -13,6 +13,12 @@ percentile of the link centres' heights at the drop's first sample, m) and how d
 grains' median centre sits at the end of the approach (m).  It tells whether a picking ratio that
 does not fall with N_t comes from the grains' reach (the share of the strands they touch) or
 from what becomes of a touched strand (picked / touched; docs/reproduction.md, section 4).
+
+Since session 29 it also prints, per pick, the picked strands that a grain touched when the
+magnet was on (``held``) and those that no grain touched at any sample of the approach, the lift
+or the hold (``carried``: lifted by other strands), and, per target type and N_t, the picked
+share of the touched strands by how far each one's highest link centre is below the pile top
+when the magnet is on (``--depth-bins``, m).
 """
 from __future__ import annotations
 
@@ -30,7 +36,10 @@ from tangle_gym.world import World
 def touch_sampler(stats: dict):
     """An observer adding, per phase, samples of (strands touched by a grain, median grain centre
     height in m); at its first sample it also sets ``stats["pile top"]``, the 95th percentile of
-    the link centres' heights (m), before a grain has landed."""
+    the link centres' heights (m), before a grain has landed.  It also keeps, in ``stats``,
+    ``"touched ids"`` (the strands a grain touches at the latest sample of the approach),
+    ``"touched tops"`` (their highest link centres then, m) and ``"ever"`` (every strand a grain
+    touched at any sample, a set)."""
     fixed = {}
 
     def observe(phase, scene, d):
@@ -46,9 +55,32 @@ def touch_sampler(stats: dict):
         strand, grain = fixed["strand"], fixed["grain"]
         b1, b2 = m.geom_bodyid[d.contact.geom1[:n]], m.geom_bodyid[d.contact.geom2[:n]]
         hit = np.concatenate([strand[b2][grain[b1]], strand[b1][grain[b2]]])
-        stats.setdefault(phase, []).append((len(np.unique(hit[hit >= 0])),
-                                            float(np.median(d.xipos[scene.grain_body, 2]))))
+        ids = np.unique(hit[hit >= 0])
+        stats.setdefault(phase, []).append((len(ids), float(np.median(d.xipos[scene.grain_body, 2]))))
+        stats.setdefault("ever", set()).update(ids.tolist())
+        if phase == "approach":
+            stats["touched ids"] = ids
+            stats["touched tops"] = d.xipos[scene.target_bodies[ids], 2].max(axis=1)
     return observe
+
+
+def depth_table(records, bins) -> list[str]:
+    """Lines of the picked share of touched strands by depth below the pile top, per (target
+    type, N_t): ``records`` are (target type, N_t, depth in m, picked) of every touched strand."""
+    edges = [0.0] + list(bins) + [np.inf]
+    head = " ".join(f"{f'{lo * 1e3:.0f}-{hi * 1e3:.0f} mm' if np.isfinite(hi) else f'>{lo * 1e3:.0f} mm':>14}"
+                    for lo, hi in zip(edges[:-1], edges[1:]))
+    out = ["picked / touched by the touched strand's depth below the pile top (its highest link "
+           "centre, magnet on; above the top counts as 0):", f"{'targets':>9} {'N_t':>4} {head}"]
+    for tt, nt in dict.fromkeys((r[0], r[1]) for r in records):
+        dep = np.array([max(r[2], 0.0) for r in records if r[:2] == (tt, nt)])
+        pk = np.array([r[3] for r in records if r[:2] == (tt, nt)], bool)
+        cells = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = (dep >= lo) & (dep < hi)
+            cells.append(f"{f'{pk[sel].sum()}/{sel.sum()} ({pk[sel].mean():.2f})' if sel.any() else '-':>14}")
+        out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
+    return out
 
 
 def main(argv=None) -> int:
@@ -62,11 +94,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     ap.add_argument("--cache-dir", default=None)
+    ap.add_argument("--depth-bins", type=float, nargs="+", default=[0.005, 0.01, 0.02],
+                    help="edges (m) of the depth bins of the picked / touched table")
     a = ap.parse_args(argv)
     world = World(preset_config(a.preset), cache_dir=a.cache_dir)
     print(f"command: python benchmarks/grain_reach.py {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"{'targets':>9} {'N_t':>4} {'seed':>4} {'touched':>7} {'share':>6} {'lift max':>8} {'share':>6} "
-          f"{'picked':>6} {'pile top':>8} {'depth':>6} {'healthy':>7} {'wall s':>6}")
+          f"{'picked':>6} {'pile top':>8} {'depth':>6} {'held':>4} {'carried':>7} {'healthy':>7} {'wall s':>6}")
+    records = []
     for tt in a.target_type:
         for nt in a.nt:
             for s in range(a.first_seed, a.first_seed + a.seeds):
@@ -76,9 +111,15 @@ def main(argv=None) -> int:
                 top = stats.get("pile top", np.nan)
                 touched, z_grain = stats["approach"][-1] if "approach" in stats else (0, np.nan)
                 lift = max((x[0] for x in stats.get("lift", [])), default=0)
+                ids = stats.get("touched ids", np.zeros(0, int))
+                held = int(res.picked[ids].sum())
+                carried = int(sum(1 for i in np.flatnonzero(res.picked) if i not in stats.get("ever", ())))
+                records += [(tt, nt, top - z, bool(res.picked[i])) for i, z in zip(ids, stats["touched tops"])] \
+                    if len(ids) else []
                 print(f"{tt:>9} {nt:>4} {s:>4} {touched:>7} {touched / nt:>6.3f} {lift:>8} {lift / nt:>6.3f} "
-                      f"{res.n_picked:>6} {top:>8.3f} {top - z_grain:>6.3f} {str(res.health.ok):>7} "
-                      f"{res.wall_time:>6.0f}")
+                      f"{res.n_picked:>6} {top:>8.3f} {top - z_grain:>6.3f} {held:>4} {carried:>7} "
+                      f"{str(res.health.ok):>7} {res.wall_time:>6.0f}")
+    print("\n".join(depth_table(records, sorted(a.depth_bins))))
     return 0
 
 

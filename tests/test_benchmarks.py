@@ -528,12 +528,21 @@ def test_grain_reach_repeats_the_grid_episode_and_counts_touched_strands(capsys)
     from tangle_gym.experiments import picking_grid
 
     main(["--preset", "fast", "--nt", "10", "--ng", "10", "--seeds", "2", "--target-type", "non-spiky"])
-    rows = [ln.split() for ln in capsys.readouterr().out.splitlines()[-2:]]
+    lines = capsys.readouterr().out.splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("picked / touched by"))
+    rows, depth = [ln.split() for ln in lines[at - 2:at]], lines[at + 2].split()
     for s, row in enumerate(rows):
         nt, touched, share, lift, lift_share, picked = (int(row[1]), int(row[3]), float(row[4]), int(row[5]),
                                                         float(row[6]), int(row[7]))
         assert int(row[2]) == s and nt == 10 and 0 < touched <= nt and 0 <= lift <= nt and 0 <= picked <= nt
         assert share == pytest.approx(touched / nt, abs=1e-3) and lift_share == pytest.approx(lift / nt, abs=1e-3)
         assert 0.0 < float(row[8]) < 0.2 and np.isfinite(float(row[9]))  # pile top inside the container; depth
+        held, carried = int(row[10]), int(row[11])
+        assert 0 <= held <= min(touched, picked) and 0 <= carried <= picked - held
         # the grid's own episode: the same pick as the grid's row of this task
         assert picking_grid.replica(4, "non-spiky", 10, 10, s, s, "fast")["picked"] == picked
+    # the depth table sorts every strand touched when the magnet is on into one bin, the held ones as picked
+    assert depth[:2] == ["non-spiky", "10"]
+    cells = [c.split("/") for c in depth[2:] if "/" in c]  # "held/touched (share)" or "-" a bin
+    assert sum(int(b) for _, b in cells) == sum(int(r[3]) for r in rows)
+    assert sum(int(a) for a, _ in cells) == sum(int(r[10]) for r in rows)
