@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from tangle_gym.experiments.fitting import compare_table, fit_exponential, fit_power
+from tangle_gym.experiments.fitting import bca_interval, compare_table, fit_exponential, fit_power
 from tangle_gym.world import default_config
 
 
@@ -506,6 +506,25 @@ def test_trend_intervals_resample_whole_piles():
     assert trend_intervals(rows, n_boot=400) == ci  # deterministic
 
 
+def test_bca_interval_matches_scipy_and_corrects_a_biased_bootstrap():
+    """BCa of a skewed statistic agrees with scipy's BCa (same formula, other resamples), and
+    differs from the percentile interval; where every draw lies on one side of the estimate it
+    falls back to the percentile interval."""
+    rng = np.random.default_rng(0)
+    x = rng.exponential(1.0, 30)
+    for stat in (np.mean, np.std):
+        draws = np.array([stat(x[i]) for i in rng.integers(0, 30, size=(20000, 30))])
+        jack = np.array([stat(np.delete(x, k)) for k in range(30)])
+        lo, hi = bca_interval(draws, stat(x), jack)
+        ref = stats.bootstrap((x,), stat, n_resamples=20000, method="BCa", random_state=1).confidence_interval
+        assert lo == pytest.approx(ref.low, rel=0.02) and hi == pytest.approx(ref.high, rel=0.02)
+        p_lo, p_hi = np.quantile(draws, [0.025, 0.975])
+        assert lo - p_lo > 0.03 and hi - p_hi > 0.05  # right-skewed: BCa shifts both ends up
+    d = np.linspace(1.0, 2.0, 101)
+    assert bca_interval(d, 0.5, [0.4, 0.6]) == pytest.approx(tuple(np.quantile(d, [0.025, 0.975])))
+    assert bca_interval([np.nan], 0.5, [0.4]) != bca_interval([np.nan], 0.5, [0.4])  # nan, nan
+
+
 def test_cell_mean_trends_are_the_rank_correlation_of_the_cells_mean_ratios():
     """Picks of none tie in the rows' ranks: a pile type that mostly lifts none at few targets and
     a little at many gives a positive rho of the picks with N_t even where the cells' mean ratio
@@ -526,6 +545,32 @@ def test_cell_mean_trends_are_the_rank_correlation_of_the_cells_mean_ratios():
     assert np.isnan(t["N_g, cell means"])  # N_g does not vary
     lo, hi = trend_intervals(rows, n_boot=200)["N_t, cell means"]
     assert lo <= t["N_t, cell means"] <= hi
+    with pytest.raises(ValueError, match="method"):
+        trend_intervals(rows, n_boot=10, method="student")
+
+
+def test_bca_intervals_centre_a_trend_of_cell_means_that_resampling_pulls_towards_0():
+    """Resampled piles make cell means noisier, which pulls a rank correlation of cell means
+    towards 0: the percentile interval then leaves the estimate near its outer end, the BCa
+    interval (the default) brings it back inside, nearer the middle."""
+    from tangle_gym.experiments.picking_grid import trend_intervals, trends
+
+    rng = np.random.default_rng(3)
+    rows = []
+    for nt, base in ((50, 0.10), (100, 0.08), (150, 0.06), (200, 0.04)):
+        for seed in range(10):
+            pile = rng.exponential(base)  # skewed piles: most lift little, a few much
+            rows += [dict(grain_type=c, target_type="spiky", n_targets=nt, n_grains=50, seed=seed,
+                          picking_ratio=pile * (1 + 0.2 * c)) for c in range(5)]
+    est = trends(rows)["N_t, cell means"]
+    pct = trend_intervals(rows, n_boot=1000, method="percentile")["N_t, cell means"]
+    bca = trend_intervals(rows, n_boot=1000)["N_t, cell means"]
+    # the estimate is strongly negative; resampling draws it towards 0, so the percentile interval's
+    # centre lies between the estimate and 0 (here -0.25 against -0.57; BCa's -0.41)
+    def off_centre(lo, hi):
+        return abs(est - (lo + hi) / 2) / (hi - lo)
+    assert est < -0.5 and est < (pct[0] + pct[1]) / 2 < 0 and off_centre(*pct) > 0.25
+    assert bca[0] < est < bca[1] and off_centre(*bca) < off_centre(*pct) - 0.1
 
 
 def test_spiky_minus_non_spiky_compares_the_same_cells_on_a_partial_grid(tmp_path, capsys):

@@ -7,7 +7,7 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import OptimizeWarning, curve_fit
 
-__all__ = ["fit_exponential", "fit_power", "compare_table", "mean_ci", "welch_diff", "pyplot"]
+__all__ = ["fit_exponential", "fit_power", "compare_table", "mean_ci", "welch_diff", "bca_interval", "pyplot"]
 
 
 def _xy(x, y):
@@ -63,6 +63,43 @@ def welch_diff(x, ref, level: float = 0.95) -> tuple[float, float]:
         return d, 0.0
     dof = se**4 / (vx**2 / (len(x) - 1) + vr**2 / (len(ref) - 1))
     return d, float(stats.t.ppf(0.5 + level / 2, dof) * se)
+
+
+def bca_interval(draws, estimate: float, jackknife, level: float = 0.95) -> tuple[float, float]:
+    """Bias-corrected and accelerated (BCa) bootstrap interval (Efron 1987).
+
+    Args:
+        draws: (B,) the statistic of each bootstrap resample; nan draws are left out.
+        estimate: the statistic of the data as drawn.
+        jackknife: (n,) the statistic with each of the n resampled units (e.g. piles) left out in
+            turn; nan values are left out.
+        level: coverage.
+
+    The bias correction z0 is the normal quantile of the share of draws below ``estimate`` (ties
+    count half), the acceleration a the jackknife's skewness term; the interval is the draws'
+    quantiles at Phi(z0 + (z0 + z) / (1 - a (z0 + z))) for z = -+ z_{(1 + level) / 2}.  Where
+    every draw lies on one side of ``estimate`` (z0 infinite) the bias correction is undefined and
+    the percentile interval is returned.  A resampled statistic biased towards 0, as a rank
+    correlation of noisy means is, leaves the estimate near one end of a percentile interval;
+    BCa moves the interval back about it.
+    """
+    d = np.asarray(draws, float)
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return float("nan"), float("nan")
+    alpha = (1 - level) / 2
+    below = (np.sum(d < estimate) + 0.5 * np.sum(d == estimate)) / d.size
+    j = np.asarray(jackknife, float)
+    j = j[np.isfinite(j)]
+    if not 0 < below < 1 or not np.isfinite(estimate):
+        return float(np.quantile(d, alpha)), float(np.quantile(d, 1 - alpha))
+    z0 = stats.norm.ppf(below)
+    u = j.mean() - j if j.size > 1 else np.zeros(1)
+    den = 6 * np.sum(u ** 2) ** 1.5
+    a = float(np.sum(u ** 3) / den) if den > 0 else 0.0
+    z = stats.norm.ppf([alpha, 1 - alpha])
+    q = stats.norm.cdf(z0 + (z0 + z) / (1 - a * (z0 + z)))
+    return float(np.quantile(d, q[0])), float(np.quantile(d, q[1]))
 
 
 def compare_table(law: str, ours: dict, paper: dict) -> str:

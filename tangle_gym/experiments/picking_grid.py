@@ -21,7 +21,7 @@ differences with their 95 % intervals, overall, per target type and per (N_t, N_
 std of Pick/N_t per cell and the paper's trends (higher N_c and more grains pick more, more
 targets lower the ratio, spiky above non-spiky except at N_t = 50) as measured rank
 correlations (of the picks, and of the cells' mean ratios, as the paper's bars show them), each
-with a 95 % bootstrap interval that resamples whole piles; writes
+with a 95 % bootstrap interval (BCa) that resamples whole piles; writes
 ``picking_grid.png`` shaped like Fig. 3B.  With a pile cache (``--cache-dir`` or
 ``$TANGLE_GYM_CACHE``) it also judges the rows' piles again as the cache holds them now and
 prints the trends without the unhealthy rows and the rows on piles flagged now.
@@ -37,7 +37,7 @@ from scipy import stats
 
 from ..geometry import GrainSpec
 from ..world import PickParams, World, default_config
-from .fitting import mean_ci, pyplot, save_figure
+from .fitting import bca_interval, mean_ci, pyplot, save_figure
 from .runner import _check_header, add_report_only, checked_config, collect, read_rows, sources
 
 #: config_key: a hash of the preset's physical constants (and the package version), so that a resumed
@@ -155,17 +155,25 @@ def unmatched_cells(rows) -> dict:
     return out
 
 
-def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> dict:
-    """Percentile-bootstrap intervals of :func:`trends`, resampling whole piles.
+def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95, method: str = "bca") -> dict:
+    """Bootstrap intervals of :func:`trends`, resampling whole piles.
 
     Every grain type and count of a replica picks from the same settled pile (``seed``), so rows
     are not independent: a pile that nests easily lifts much in every cell.  Each resample draws,
     within every (target type, N_t), as many piles as there are, with replacement, and keeps all
-    their rows; rows without a ``seed`` are their own pile.  Returns {name: (low, high)} for the
-    names of :func:`trends` that are finite on ``rows``; deterministic for a given ``seed``.
+    their rows; rows without a ``seed`` are their own pile.  ``method``: ``"bca"`` (bias-corrected
+    and accelerated, :func:`~tangle_gym.experiments.fitting.bca_interval`, its acceleration from
+    leaving out one pile at a time; the default since session 29) or ``"percentile"``.  A cell
+    mean over resampled piles is noisier than over the piles as drawn, which pulls a rank
+    correlation of cell means towards 0; the percentile interval then sits lopsided about the
+    estimate, and BCa corrects that bias.  Returns {name: (low, high)} for the names of
+    :func:`trends` that are finite on ``rows``; deterministic for a given ``seed``.
     """
+    if method not in ("bca", "percentile"):
+        raise ValueError(f"method must be 'bca' or 'percentile', got {method!r}")
     r, factors, spiky, non_spiky, cell, whole = _columns(rows)
-    names = [k for k, v in _trends_of(r, factors, spiky, non_spiky, cell, whole).items() if np.isfinite(v)]
+    point = _trends_of(r, factors, spiky, non_spiky, cell, whole)
+    names = [k for k, v in point.items() if np.isfinite(v)]
     if not names or n_boot < 1:
         return {}
     piles: dict = {}
@@ -175,17 +183,29 @@ def trend_intervals(rows, n_boot: int = 1000, seed: int = 0, level: float = 0.95
     strata: dict = {}
     for pile, idx in piles.items():
         strata.setdefault(pile[:2], []).append(np.array(idx))
+
+    def of(idx):
+        return _trends_of(r[idx], {k: v[idx] for k, v in factors.items()}, spiky[idx], non_spiky[idx], cell[idx],
+                          whole[idx])
+
     rng = np.random.default_rng(seed)
     draws = {k: np.full(n_boot, np.nan) for k in names}
     for b in range(n_boot):
-        idx = np.concatenate([st[j] for st in strata.values() for j in rng.integers(len(st), size=len(st))])
-        t = _trends_of(r[idx], {k: v[idx] for k, v in factors.items()}, spiky[idx], non_spiky[idx], cell[idx],
-                        whole[idx])
+        t = of(np.concatenate([st[j] for st in strata.values() for j in rng.integers(len(st), size=len(st))]))
         for k in names:
             draws[k][b] = t.get(k, np.nan)
-    q = 100 * (1 - level) / 2
-    return {k: (float(np.nanpercentile(d, q)), float(np.nanpercentile(d, 100 - q)))
-            for k, d in draws.items() if np.isfinite(d).any()}
+    if method == "percentile":
+        q = 100 * (1 - level) / 2
+        return {k: (float(np.nanpercentile(d, q)), float(np.nanpercentile(d, 100 - q)))
+                for k, d in draws.items() if np.isfinite(d).any()}
+    every = np.arange(len(rows))
+    members = [np.array(idx) for idx in piles.values()]
+    jack = {k: np.full(len(members), np.nan) for k in names}
+    for j, idx in enumerate(members):
+        t = of(np.setdiff1d(every, idx))
+        for k in names:
+            jack[k][j] = t.get(k, np.nan)
+    return {k: bca_interval(d, point[k], jack[k], level) for k, d in draws.items() if np.isfinite(d).any()}
 
 
 def _print_trends(rows, t: dict):
@@ -197,7 +217,7 @@ def _print_trends(rows, t: dict):
             if not k.endswith("cell means"):  # said once, of the rows
                 print(f"  {k}: n/a (the factor or the ratio does not vary here)")
         else:
-            print(f"  {k}: {v:+.3f}" + (f"  (95 % interval over piles: {ci[k][0]:+.3f} to {ci[k][1]:+.3f})"
+            print(f"  {k}: {v:+.3f}" + (f"  (95 % BCa interval over piles: {ci[k][0]:+.3f} to {ci[k][1]:+.3f})"
                                         if k in ci else ""))
     for nt, (both, either) in partial.items():
         print(f"  (partial grid at N_t={nt}: both target types ran {both} of its {either} (N_c, N_g) cells; "
