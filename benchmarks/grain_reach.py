@@ -18,7 +18,8 @@ Since session 29 it also prints, per pick, the picked strands that a grain touch
 magnet was on (``held``) and those that no grain touched at any sample of the approach, the lift
 or the hold (``carried``: lifted by other strands), and, per target type and N_t, the picked
 share of the touched strands by how far each one's highest link centre is below the pile top
-when the magnet is on (``--depth-bins``, m).
+when the magnet is on (``--depth-bins``, m), and by whether the strand reaches the container's
+wall then (a link centre within ``WALL_REACH`` of it).
 """
 from __future__ import annotations
 
@@ -33,13 +34,18 @@ from tangle_gym.experiments.picking_grid import grid_pick_params
 from tangle_gym.world import World
 
 
+#: m, a strand "reaches the wall" when one of its link centres is this close to the container's inner wall
+WALL_REACH = 0.003
+
+
 def touch_sampler(stats: dict):
     """An observer adding, per phase, samples of (strands touched by a grain, median grain centre
     height in m); at its first sample it also sets ``stats["pile top"]``, the 95th percentile of
     the link centres' heights (m), before a grain has landed.  It also keeps, in ``stats``,
     ``"touched ids"`` (the strands a grain touches at the latest sample of the approach),
-    ``"touched tops"`` (their highest link centres then, m) and ``"ever"`` (every strand a grain
-    touched at any sample, a set)."""
+    ``"touched tops"`` (their highest link centres then, m), ``"touched radii"`` (their link
+    centres' largest distance from the container's axis then, m) and ``"ever"`` (every strand a
+    grain touched at any sample, a set)."""
     fixed = {}
 
     def observe(phase, scene, d):
@@ -60,13 +66,17 @@ def touch_sampler(stats: dict):
         stats.setdefault("ever", set()).update(ids.tolist())
         if phase == "approach":
             stats["touched ids"] = ids
-            stats["touched tops"] = d.xipos[scene.target_bodies[ids], 2].max(axis=1)
+            links = d.xipos[scene.target_bodies[ids]]
+            stats["touched tops"] = links[..., 2].max(axis=1)
+            axis = d.mocap_pos[scene.container_mocap, :2]
+            stats["touched radii"] = np.linalg.norm(links[..., :2] - axis, axis=-1).max(axis=1)
     return observe
 
 
 def depth_table(records, bins) -> list[str]:
     """Lines of the picked share of touched strands by depth below the pile top, per (target
-    type, N_t): ``records`` are (target type, N_t, depth in m, picked) of every touched strand."""
+    type, N_t), and by whether the strand reaches the wall: ``records`` are (target type, N_t,
+    depth in m, picked, at the wall) of every touched strand."""
     edges = [0.0] + list(bins) + [np.inf]
     head = " ".join(f"{f'{lo * 1e3:.0f}-{hi * 1e3:.0f} mm' if np.isfinite(hi) else f'>{lo * 1e3:.0f} mm':>14}"
                     for lo, hi in zip(edges[:-1], edges[1:]))
@@ -79,6 +89,16 @@ def depth_table(records, bins) -> list[str]:
         for lo, hi in zip(edges[:-1], edges[1:]):
             sel = (dep >= lo) & (dep < hi)
             cells.append(f"{f'{pk[sel].sum()}/{sel.sum()} ({pk[sel].mean():.2f})' if sel.any() else '-':>14}")
+        out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
+    out.append(f"picked / touched by whether the touched strand reaches the wall (a link centre within "
+               f"{WALL_REACH * 1e3:.0f} mm of it, magnet on):")
+    out.append(f"{'targets':>9} {'N_t':>4} {'at the wall':>14} {'clear of it':>14}")
+    for tt, nt in dict.fromkeys((r[0], r[1]) for r in records):
+        sel = [r for r in records if r[:2] == (tt, nt)]
+        cells = []
+        for wall in (True, False):
+            pk = [r[3] for r in sel if r[4] == wall]
+            cells.append(f"{f'{sum(pk)}/{len(pk)} ({np.mean(pk):.2f})' if pk else '-':>14}")
         out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
     return out
 
@@ -114,8 +134,9 @@ def main(argv=None) -> int:
                 ids = stats.get("touched ids", np.zeros(0, int))
                 held = int(res.picked[ids].sum())
                 carried = int(sum(1 for i in np.flatnonzero(res.picked) if i not in stats.get("ever", ())))
-                records += [(tt, nt, top - z, bool(res.picked[i])) for i, z in zip(ids, stats["touched tops"])] \
-                    if len(ids) else []
+                wall_r = world.cfg.container.diameter / 2 - WALL_REACH
+                records += [(tt, nt, top - z, bool(res.picked[i]), bool(rad >= wall_r))
+                            for i, z, rad in zip(ids, stats["touched tops"], stats["touched radii"])] if len(ids) else []
                 print(f"{tt:>9} {nt:>4} {s:>4} {touched:>7} {touched / nt:>6.3f} {lift:>8} {lift / nt:>6.3f} "
                       f"{res.n_picked:>6} {top:>8.3f} {top - z_grain:>6.3f} {held:>4} {carried:>7} "
                       f"{str(res.health.ok):>7} {res.wall_time:>6.0f}")
