@@ -19,7 +19,9 @@ magnet was on (``held``) and those that no grain touched at any sample of the ap
 or the hold (``carried``: lifted by other strands), and, per target type and N_t, the picked
 share of the touched strands by how far each one's highest link centre is below the pile top
 when the magnet is on (``--depth-bins``, m), and by whether the strand reaches the container's
-wall then (a link centre within ``WALL_REACH`` of it).
+wall then (a link centre within ``WALL_REACH`` of it) and by the height of its lowest link
+centre above the container's floor (``LOW_BINS``; a strand resting on the floor is anchored
+below the grains).
 """
 from __future__ import annotations
 
@@ -36,6 +38,8 @@ from tangle_gym.world import World
 
 #: m, a strand "reaches the wall" when one of its link centres is this close to the container's inner wall
 WALL_REACH = 0.003
+#: m, edges of the bins of a touched strand's lowest link centre above the container's floor
+LOW_BINS = (0.005, 0.02, 0.04)
 
 
 def touch_sampler(stats: dict):
@@ -43,7 +47,8 @@ def touch_sampler(stats: dict):
     height in m); at its first sample it also sets ``stats["pile top"]``, the 95th percentile of
     the link centres' heights (m), before a grain has landed.  It also keeps, in ``stats``,
     ``"touched ids"`` (the strands a grain touches at the latest sample of the approach),
-    ``"touched tops"`` (their highest link centres then, m), ``"touched radii"`` (their link
+    ``"touched tops"`` (their highest link centres then, m), ``"touched bottoms"`` (their
+    lowest link centres then, m above the container's floor), ``"touched radii"`` (their link
     centres' largest distance from the container's axis then, m) and ``"ever"`` (every strand a
     grain touched at any sample, a set)."""
     fixed = {}
@@ -68,6 +73,8 @@ def touch_sampler(stats: dict):
             stats["touched ids"] = ids
             links = d.xipos[scene.target_bodies[ids]]
             stats["touched tops"] = links[..., 2].max(axis=1)
+            # the container's floor's top face is its carrier's z (scene._add_container)
+            stats["touched bottoms"] = links[..., 2].min(axis=1) - d.mocap_pos[scene.container_mocap, 2]
             axis = d.mocap_pos[scene.container_mocap, :2]
             stats["touched radii"] = np.linalg.norm(links[..., :2] - axis, axis=-1).max(axis=1)
     return observe
@@ -75,8 +82,9 @@ def touch_sampler(stats: dict):
 
 def depth_table(records, bins) -> list[str]:
     """Lines of the picked share of touched strands by depth below the pile top, per (target
-    type, N_t), and by whether the strand reaches the wall: ``records`` are (target type, N_t,
-    depth in m, picked, at the wall) of every touched strand."""
+    type, N_t), by whether the strand reaches the wall and by the height of its lowest link
+    centre: ``records`` are (target type, N_t, depth in m, picked, at the wall, lowest link
+    centre's height in m) of every touched strand."""
     edges = [0.0] + list(bins) + [np.inf]
     head = " ".join(f"{f'{lo * 1e3:.0f}-{hi * 1e3:.0f} mm' if np.isfinite(hi) else f'>{lo * 1e3:.0f} mm':>14}"
                     for lo, hi in zip(edges[:-1], edges[1:]))
@@ -99,6 +107,20 @@ def depth_table(records, bins) -> list[str]:
         for wall in (True, False):
             pk = [r[3] for r in sel if r[4] == wall]
             cells.append(f"{f'{sum(pk)}/{len(pk)} ({np.mean(pk):.2f})' if pk else '-':>14}")
+        out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
+    edges = [0.0] + list(LOW_BINS) + [np.inf]
+    out.append("picked / touched by the height of the touched strand's lowest link centre above the "
+               "container's floor (magnet on):")
+    out.append(f"{'targets':>9} {'N_t':>4} " + " ".join(
+        f"{f'{lo * 1e3:.0f}-{hi * 1e3:.0f} mm' if np.isfinite(hi) else f'>{lo * 1e3:.0f} mm':>14}"
+        for lo, hi in zip(edges[:-1], edges[1:])))
+    for tt, nt in dict.fromkeys((r[0], r[1]) for r in records):
+        low = np.array([r[5] for r in records if r[:2] == (tt, nt)])
+        pk = np.array([r[3] for r in records if r[:2] == (tt, nt)], bool)
+        cells = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = (low >= lo) & (low < hi) if lo > 0 else low < hi
+            cells.append(f"{f'{pk[sel].sum()}/{sel.sum()} ({pk[sel].mean():.2f})' if sel.any() else '-':>14}")
         out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
     return out
 
@@ -135,8 +157,9 @@ def main(argv=None) -> int:
                 held = int(res.picked[ids].sum())
                 carried = int(sum(1 for i in np.flatnonzero(res.picked) if i not in stats.get("ever", ())))
                 wall_r = world.cfg.container.diameter / 2 - WALL_REACH
-                records += [(tt, nt, top - z, bool(res.picked[i]), bool(rad >= wall_r))
-                            for i, z, rad in zip(ids, stats["touched tops"], stats["touched radii"])] if len(ids) else []
+                records += [(tt, nt, top - z, bool(res.picked[i]), bool(rad >= wall_r), low)
+                            for i, z, rad, low in zip(ids, stats["touched tops"], stats["touched radii"],
+                                                      stats["touched bottoms"])] if len(ids) else []
                 print(f"{tt:>9} {nt:>4} {s:>4} {touched:>7} {touched / nt:>6.3f} {lift:>8} {lift / nt:>6.3f} "
                       f"{res.n_picked:>6} {top:>8.3f} {top - z_grain:>6.3f} {held:>4} {carried:>7} "
                       f"{str(res.health.ok):>7} {res.wall_time:>6.0f}")

@@ -546,9 +546,10 @@ def test_grain_reach_repeats_the_grid_episode_and_counts_touched_strands(capsys)
     cells = [c.split("/") for c in depth[2:] if "/" in c]  # "held/touched (share)" or "-" a bin
     assert sum(int(b) for _, b in cells) == sum(int(r[3]) for r in rows)
     assert sum(int(a) for a, _ in cells) == sum(int(r[10]) for r in rows)
-    # and, again, into at the wall or clear of it
-    at = next(i for i, ln in enumerate(lines) if ln.startswith("picked / touched by whether"))
-    wall = lines[at + 2].split()
-    cells = [c.split("/") for c in wall[2:] if "/" in c]
-    assert wall[:2] == ["non-spiky", "10"] and sum(int(b) for _, b in cells) == sum(int(r[3]) for r in rows)
-    assert sum(int(a) for a, _ in cells) == sum(int(r[10]) for r in rows)
+    # and, again, into at the wall or clear of it, and by the height of its lowest link
+    for title in ("picked / touched by whether", "picked / touched by the height"):
+        at = next(i for i, ln in enumerate(lines) if ln.startswith(title))
+        table = lines[at + 2].split()
+        cells = [c.split("/") for c in table[2:] if "/" in c]
+        assert table[:2] == ["non-spiky", "10"] and sum(int(b) for _, b in cells) == sum(int(r[3]) for r in rows)
+        assert sum(int(a) for a, _ in cells) == sum(int(r[10]) for r in rows)
