@@ -80,49 +80,40 @@ def touch_sampler(stats: dict):
     return observe
 
 
+def _share_table(title, records, column, bins) -> list[str]:
+    """Lines of picked / touched per (target type, N_t) and bin of ``records``' ``column``:
+    ``bins`` are {label: (low, high)} (a value in [low, high); clipped at 0 from below)."""
+    out = [title, f"{'targets':>9} {'N_t':>4} " + " ".join(f"{b:>14}" for b in bins)]
+    for tt, nt in dict.fromkeys((r[0], r[1]) for r in records):
+        v = np.array([max(float(r[column]), 0.0) for r in records if r[:2] == (tt, nt)])
+        pk = np.array([r[3] for r in records if r[:2] == (tt, nt)], bool)
+        cells = []
+        for lo, hi in bins.values():
+            sel = (v >= lo) & (v < hi)
+            cells.append(f"{f'{pk[sel].sum()}/{sel.sum()} ({pk[sel].mean():.2f})' if sel.any() else '-':>14}")
+        out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
+    return out
+
+
+def _mm_bins(edges) -> dict:
+    """{"0-5 mm": (0, 0.005), ..., ">40 mm": (0.04, inf)} of bin edges in m."""
+    e = [0.0] + list(edges) + [np.inf]
+    return {(f"{lo * 1e3:.0f}-{hi * 1e3:.0f} mm" if np.isfinite(hi) else f">{lo * 1e3:.0f} mm"): (lo, hi)
+            for lo, hi in zip(e[:-1], e[1:])}
+
+
 def depth_table(records, bins) -> list[str]:
     """Lines of the picked share of touched strands by depth below the pile top, per (target
     type, N_t), by whether the strand reaches the wall and by the height of its lowest link
     centre: ``records`` are (target type, N_t, depth in m, picked, at the wall, lowest link
     centre's height in m) of every touched strand."""
-    edges = [0.0] + list(bins) + [np.inf]
-    head = " ".join(f"{f'{lo * 1e3:.0f}-{hi * 1e3:.0f} mm' if np.isfinite(hi) else f'>{lo * 1e3:.0f} mm':>14}"
-                    for lo, hi in zip(edges[:-1], edges[1:]))
-    out = ["picked / touched by the touched strand's depth below the pile top (its highest link "
-           "centre, magnet on; above the top counts as 0):", f"{'targets':>9} {'N_t':>4} {head}"]
-    for tt, nt in dict.fromkeys((r[0], r[1]) for r in records):
-        dep = np.array([max(r[2], 0.0) for r in records if r[:2] == (tt, nt)])
-        pk = np.array([r[3] for r in records if r[:2] == (tt, nt)], bool)
-        cells = []
-        for lo, hi in zip(edges[:-1], edges[1:]):
-            sel = (dep >= lo) & (dep < hi)
-            cells.append(f"{f'{pk[sel].sum()}/{sel.sum()} ({pk[sel].mean():.2f})' if sel.any() else '-':>14}")
-        out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
-    out.append(f"picked / touched by whether the touched strand reaches the wall (a link centre within "
-               f"{WALL_REACH * 1e3:.0f} mm of it, magnet on):")
-    out.append(f"{'targets':>9} {'N_t':>4} {'at the wall':>14} {'clear of it':>14}")
-    for tt, nt in dict.fromkeys((r[0], r[1]) for r in records):
-        sel = [r for r in records if r[:2] == (tt, nt)]
-        cells = []
-        for wall in (True, False):
-            pk = [r[3] for r in sel if r[4] == wall]
-            cells.append(f"{f'{sum(pk)}/{len(pk)} ({np.mean(pk):.2f})' if pk else '-':>14}")
-        out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
-    edges = [0.0] + list(LOW_BINS) + [np.inf]
-    out.append("picked / touched by the height of the touched strand's lowest link centre above the "
-               "container's floor (magnet on):")
-    out.append(f"{'targets':>9} {'N_t':>4} " + " ".join(
-        f"{f'{lo * 1e3:.0f}-{hi * 1e3:.0f} mm' if np.isfinite(hi) else f'>{lo * 1e3:.0f} mm':>14}"
-        for lo, hi in zip(edges[:-1], edges[1:])))
-    for tt, nt in dict.fromkeys((r[0], r[1]) for r in records):
-        low = np.array([r[5] for r in records if r[:2] == (tt, nt)])
-        pk = np.array([r[3] for r in records if r[:2] == (tt, nt)], bool)
-        cells = []
-        for lo, hi in zip(edges[:-1], edges[1:]):
-            sel = (low >= lo) & (low < hi) if lo > 0 else low < hi
-            cells.append(f"{f'{pk[sel].sum()}/{sel.sum()} ({pk[sel].mean():.2f})' if sel.any() else '-':>14}")
-        out.append(f"{tt:>9} {nt:>4} {' '.join(cells)}")
-    return out
+    return (_share_table("picked / touched by the touched strand's depth below the pile top (its highest link "
+                         "centre, magnet on; above the top counts as 0):", records, 2, _mm_bins(bins))
+            + _share_table(f"picked / touched by whether the touched strand reaches the wall (a link centre "
+                           f"within {WALL_REACH * 1e3:.0f} mm of it, magnet on):", records, 4,
+                           {"at the wall": (1, 2), "clear of it": (0, 1)})
+            + _share_table("picked / touched by the height of the touched strand's lowest link centre above "
+                           "the container's floor (magnet on):", records, 5, _mm_bins(LOW_BINS)))
 
 
 def main(argv=None) -> int:
