@@ -523,6 +523,11 @@ def test_bca_interval_matches_scipy_and_corrects_a_biased_bootstrap():
     d = np.linspace(1.0, 2.0, 101)
     assert bca_interval(d, 0.5, [0.4, 0.6]) == pytest.approx(tuple(np.quantile(d, [0.025, 0.975])))
     assert bca_interval([np.nan], 0.5, [0.4]) != bca_interval([np.nan], 0.5, [0.4])  # nan, nan
+    # |a| <= 1/6; at its edge with an estimate above all but one of 100,000 draws (z0 = 4.3),
+    # 1 - a (z0 + z) < 0 at the upper end, where the BCa map folds: the percentile interval
+    d = np.linspace(0.0, 1.0, 100000)
+    lo, hi = bca_interval(d, (d[-2] + d[-1]) / 2, [1.0] * 999 + [0.0])
+    assert (lo, hi) == pytest.approx(tuple(np.quantile(d, [0.025, 0.975])))
 
 
 def test_cell_mean_trends_are_the_rank_correlation_of_the_cells_mean_ratios():

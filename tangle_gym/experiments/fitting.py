@@ -79,7 +79,8 @@ def bca_interval(draws, estimate: float, jackknife, level: float = 0.95) -> tupl
     count half), the acceleration a the jackknife's skewness term; the interval is the draws'
     quantiles at Phi(z0 + (z0 + z) / (1 - a (z0 + z))) for z = -+ z_{(1 + level) / 2}.  Where
     every draw lies on one side of ``estimate`` (z0 infinite) the bias correction is undefined and
-    the percentile interval is returned.  A resampled statistic biased towards 0, as a rank
+    the percentile interval is returned, as it is where the acceleration is so large that
+    1 - a (z0 + z) <= 0.  A resampled statistic biased towards 0, as a rank
     correlation of noisy means is, leaves the estimate near one end of a percentile interval;
     BCa moves the interval back about it.
     """
@@ -98,6 +99,8 @@ def bca_interval(draws, estimate: float, jackknife, level: float = 0.95) -> tupl
     den = 6 * np.sum(u ** 2) ** 1.5
     a = float(np.sum(u ** 3) / den) if den > 0 else 0.0
     z = stats.norm.ppf([alpha, 1 - alpha])
+    if np.any(1 - a * (z0 + z) <= 0):  # an acceleration this large folds the map: no BCa interval
+        return float(np.quantile(d, alpha)), float(np.quantile(d, 1 - alpha))
     q = stats.norm.cdf(z0 + (z0 + z) / (1 - a * (z0 + z)))
     return float(np.quantile(d, q[0])), float(np.quantile(d, q[1]))
 
