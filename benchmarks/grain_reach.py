@@ -15,8 +15,8 @@ does not fall with N_t comes from the grains' reach (the share of the strands th
 from what becomes of a touched strand (picked / touched; docs/reproduction.md, section 4).
 
 Since session 29 it also prints, per pick, the picked strands that a grain touched when the
-magnet was on (``held``) and those that no grain touched at any sample of the approach, the lift
-or the hold (``carried``: lifted by other strands), and, per target type and N_t, the picked
+magnet was on (``held``) and those that no grain touched at any sample of the pick, from the
+drop to the hold (``carried``: lifted by other strands), and, per target type and N_t, the picked
 share of the touched strands by how far each one's highest link centre is below the pile top
 when the magnet is on (``--depth-bins``, m), and by whether the strand reaches the container's
 wall then (a link centre within ``WALL_REACH`` of it) and by the height of its lowest link
