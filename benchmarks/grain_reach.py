@@ -102,13 +102,13 @@ def _mm_bins(edges) -> dict:
             for lo, hi in zip(e[:-1], e[1:])}
 
 
-def depth_table(records, bins) -> list[str]:
+def share_tables(records, depth_bins) -> list[str]:
     """Lines of the picked share of touched strands by depth below the pile top, per (target
     type, N_t), by whether the strand reaches the wall and by the height of its lowest link
     centre: ``records`` are (target type, N_t, depth in m, picked, at the wall, lowest link
-    centre's height in m) of every touched strand."""
+    centre's height in m) of every touched strand; ``depth_bins`` are the depth bins' edges (m)."""
     return (_share_table("picked / touched by the touched strand's depth below the pile top (its highest link "
-                         "centre, magnet on; above the top counts as 0):", records, 2, _mm_bins(bins))
+                         "centre, magnet on; above the top counts as 0):", records, 2, _mm_bins(depth_bins))
             + _share_table(f"picked / touched by whether the touched strand reaches the wall (a link centre "
                            f"within {WALL_REACH * 1e3:.0f} mm of it, magnet on):", records, 4,
                            {"at the wall": (1, 2), "clear of it": (0, 1)})
@@ -135,6 +135,7 @@ def main(argv=None) -> int:
     print(f"{'targets':>9} {'N_t':>4} {'seed':>4} {'touched':>7} {'share':>6} {'lift max':>8} {'share':>6} "
           f"{'picked':>6} {'pile top':>8} {'depth':>6} {'held':>4} {'carried':>7} {'healthy':>7} {'wall s':>6}")
     records = []
+    wall_r = world.cfg.container.diameter / 2 - WALL_REACH  # m from the axis: a strand at the wall
     for tt in a.target_type:
         for nt in a.nt:
             for s in range(a.first_seed, a.first_seed + a.seeds):
@@ -147,14 +148,13 @@ def main(argv=None) -> int:
                 ids = stats.get("touched ids", np.zeros(0, int))
                 held = int(res.picked[ids].sum())
                 carried = int(sum(1 for i in np.flatnonzero(res.picked) if i not in stats.get("ever", ())))
-                wall_r = world.cfg.container.diameter / 2 - WALL_REACH
                 records += [(tt, nt, top - z, bool(res.picked[i]), bool(rad >= wall_r), low)
                             for i, z, rad, low in zip(ids, stats["touched tops"], stats["touched radii"],
                                                       stats["touched bottoms"])] if len(ids) else []
                 print(f"{tt:>9} {nt:>4} {s:>4} {touched:>7} {touched / nt:>6.3f} {lift:>8} {lift / nt:>6.3f} "
                       f"{res.n_picked:>6} {top:>8.3f} {top - z_grain:>6.3f} {held:>4} {carried:>7} "
                       f"{str(res.health.ok):>7} {res.wall_time:>6.0f}")
-    print("\n".join(depth_table(records, sorted(a.depth_bins))))
+    print("\n".join(share_tables(records, sorted(a.depth_bins))))
     return 0
 
 

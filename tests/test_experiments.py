@@ -522,7 +522,7 @@ def test_bca_interval_matches_scipy_and_corrects_a_biased_bootstrap():
         assert lo - p_lo > 0.03 and hi - p_hi > 0.05  # right-skewed: BCa shifts both ends up
     d = np.linspace(1.0, 2.0, 101)
     assert bca_interval(d, 0.5, [0.4, 0.6]) == pytest.approx(tuple(np.quantile(d, [0.025, 0.975])))
-    assert bca_interval([np.nan], 0.5, [0.4]) != bca_interval([np.nan], 0.5, [0.4])  # nan, nan
+    assert np.isnan(bca_interval([np.nan], 0.5, [0.4])).all()  # no finite draw: (nan, nan)
     # |a| <= 1/6; at its edge with an estimate above all but one of 100,000 draws (z0 = 4.3),
     # 1 - a (z0 + z) < 0 at the upper end, where the BCa map folds: the percentile interval
     d = np.linspace(0.0, 1.0, 100000)
@@ -556,8 +556,8 @@ def test_cell_mean_trends_are_the_rank_correlation_of_the_cells_mean_ratios():
 
 def test_bca_intervals_centre_a_trend_of_cell_means_that_resampling_pulls_towards_0():
     """Resampled piles make cell means noisier, which pulls a rank correlation of cell means
-    towards 0: the percentile interval then leaves the estimate near its outer end, the BCa
-    interval (the default) brings it back inside, nearer the middle."""
+    towards 0: the percentile interval's centre then lies between the estimate and 0, and the BCa
+    interval (the default) holds the estimate nearer its middle."""
     from tangle_gym.experiments.picking_grid import trend_intervals, trends
 
     rng = np.random.default_rng(3)
