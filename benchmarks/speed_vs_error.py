@@ -71,6 +71,11 @@ def _settings() -> dict:
         "links=8": T(n_links=8),
         "links=5": T(n_links=5),
         "spikes every 2nd link": T(spike_every=2),
+        # the links=N settings above also thin the spikes (one pair a link: 20 / N of reference's);
+        # these keep reference's pair every 5 mm, so that only the strand's resolution changes
+        "links=10, spikes 5 mm": T(n_links=10, spike_spacing=0.005),
+        "links=8, spikes 5 mm": T(n_links=8, spike_spacing=0.005),
+        "links=5, spikes 5 mm": T(n_links=5, spike_spacing=0.005),
         "armature=1e-9": T(armature=1e-9),
         "no contact filter": S(contact_filter=False),
         "sleep on": S(sleep=True),

@@ -263,6 +263,46 @@ def test_strand_rooted_at_middle_or_base_is_the_same_mechanics(target_type):
     np.testing.assert_allclose(links_m, links_b, atol=2e-4)  # measured 0.04 mm apart at 10 us, 4 mm at 1 ms
 
 
+def _spikes(n_links, spacing, curled=True):
+    """A spiky strand's spike capsules at its rest pose: (centres (n, 3), axes (n, 3)), sorted, and the model."""
+    t = dataclasses.replace(default_config("reference").targets, n_links=n_links, spike_spacing=spacing,
+                            **({} if curled else dict(curl_radius=0.0, spiky_curl_radius=0.0)))
+    sc = build_scene(default_config("reference").replace(targets=t), [], 1, "spiky")
+    m, d = sc.model, mujoco.MjData(sc.model)
+    mujoco.mj_kinematics(m, d)
+    g = np.array([g for b in sc.target_bodies[0] for g in range(m.body_geomadr[b] + 1, m.body_geomadr[b] + m.body_geomnum[b])])
+    # about their mean: the root link (at the origin) is the middle one, which sits elsewhere
+    # along the stem at an odd link count
+    c, a = d.geom_xpos[g] - d.geom_xpos[g].mean(axis=0), d.geom_xmat[g].reshape(-1, 3, 3)[:, :, 2]
+    o = np.lexsort(np.round(c, 9).T[::-1])
+    return c[o], a[o], m
+
+
+def test_spike_spacing_keeps_the_spiky_target_when_the_links_change():
+    """``spike_spacing`` puts a spike pair every so many mm whatever the link count: at 20 links
+    and 5 mm the model is the one-pair-a-link model (``reference``'s); at 10, 8 and 5 links a
+    straight stem carries the same 40 spikes at the same places and angles, where one pair a link
+    gives 20 / N of them."""
+    c20, a20, m20 = _spikes(20, None)
+    c, a, m = _spikes(20, 0.005)
+    assert m.ngeom == m20.ngeom and len(c) == len(c20) == 40
+    np.testing.assert_array_equal(m.geom_pos, m20.geom_pos)
+    np.testing.assert_array_equal(m.geom_quat, m20.geom_quat)
+    s20, b20, _ = _spikes(20, None, curled=False)
+    for n in (10, 8, 5):
+        s, b, _ = _spikes(n, 0.005, curled=False)
+        np.testing.assert_allclose(s, s20, atol=1e-12)
+        np.testing.assert_allclose(np.abs((b * b20).sum(axis=1)), 1.0, atol=1e-12)
+        assert len(_spikes(n, None, curled=False)[0]) == 2 * n  # the old layout: a pair a link
+    # a spacing that does not divide the length is rounded to one that does (21 pairs: 4.76 mm)
+    assert len(_spikes(10, 0.0048, curled=False)[0]) == 2 * 21
+    for bad in (0.0, -0.005, float("inf"), float("nan"), 0.2):
+        with pytest.raises(ValueError, match="spike_spacing"):
+            dataclasses.replace(CFG.targets, spike_spacing=bad)
+    with pytest.raises(ValueError, match="not both"):
+        dataclasses.replace(CFG.targets, spike_spacing=0.005, spike_every=2)
+
+
 @pytest.mark.parametrize("curled", [False, True])
 def test_strand_settles_without_exploding(curled):
     cfg = CFG if curled else CFG.replace(targets=dataclasses.replace(CFG.targets, curl_radius=0.0))
@@ -883,7 +923,8 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
             used = changed(sub, name, neutral)
         else:
             assert getattr(getattr(ref, sub), name) == neutral
-            used = changed(sub, name, other(0.004 if neutral is None and sub == "container" else neutral))
+            valid = {("container", "strand_wall_thickness"): 0.004, ("targets", "spike_spacing"): 0.01}
+            used = changed(sub, name, valid.get((sub, name), other(neutral)))
         assert used.key() != ref.key() and used.pile_key(50, "spiky", 0) != ref.pile_key(50, "spiky", 0), (sub, name)
         # pile-only fields stay out of the granular runs' key
         assert (used.settle_key() == ref.settle_key()) == ((sub, name) in C._PILE_ONLY), (sub, name)

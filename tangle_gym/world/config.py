@@ -186,6 +186,14 @@ class TargetConfig:
     #: 5 % of passing through grains when the magnet pressed the cluster
     spike_thickness: float = 0.001
     spike_every: int = 1
+    #: m between a stem's spike pairs along it (None: one pair per ``spike_every`` links, the
+    #: layout of the piles and rows recorded before session 30).  The pairs sit at
+    #: ``(k + 1/2) * spike_spacing`` from the base (the spacing rounded so that a whole number of
+    #: pairs fits the length), each on the link that holds that point: the spiky target is then
+    #: the same for every ``n_links``.  With None a 10-link stem has half the spikes of a 20-link
+    #: one, and spikes on every 2nd link over-pick by +0.14 to +0.24 (docs/performance.md).  At
+    #: 5 mm, 20 links (``reference``) give the same model as None
+    spike_spacing: float | None = None
     #: which link carries a strand's free joint: "middle" halves the depth of the kinematic tree
     #: (the same mechanics; at 50 spiky strands J M^-1 J' 15 to 45 % cheaper, a lift or hold step
     #: about 20 % cheaper, drop and approach within noise, measured); "base" is the plain chain a
@@ -221,6 +229,12 @@ class TargetConfig:
             raise ValueError(f"n_links must be an integer in [2, 100], got {self.n_links!r}")
         if self.spike_every < 1:
             raise ValueError("spike_every must be >= 1")
+        if self.spike_spacing is not None:
+            v = self.spike_spacing
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v <= self.length):
+                raise ValueError(f"spike_spacing must be None or in (0, length={self.length}] m, got {v!r}")
+            if self.spike_every != 1:
+                raise ValueError("give spike_spacing or spike_every, not both (spike_every counts links)")
         if self.root not in ("middle", "base"):
             raise ValueError(f"root must be 'middle' or 'base', got {self.root!r}")
         for n in ("curl_radius", "curl_pitch", "spiky_curl_radius"):
@@ -235,6 +249,17 @@ class TargetConfig:
     @property
     def link_length(self) -> float:
         return self.length / self.n_links
+
+    def spike_sites(self) -> list:
+        """Where a spiky stem's spike pairs sit: one ``(link, u, k)`` per pair, base to tip, with
+        ``u`` in (0, 1) the fraction of the link's length from its base end and ``k`` the pair's
+        index along the stem (which sets its turn about the stem)."""
+        if self.spike_spacing is None:
+            return [(j, 0.5, j) for j in range(0, self.n_links, self.spike_every)]
+        n = max(1, int(round(self.length / self.spike_spacing)))
+        s = (np.arange(n) + 0.5) * self.n_links / n  # in links from the base
+        j = np.minimum(np.floor(s).astype(int), self.n_links - 1)
+        return [(int(jj), float(ss - jj), k) for k, (jj, ss) in enumerate(zip(j, s))]
 
     def rest_rotation(self, i: int, spiky: bool = False) -> np.ndarray:
         """(4,) quaternion (w, x, y, z) from link j to link j+1 of strand ``i`` at rest.
@@ -421,7 +446,8 @@ _NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_
 
 #: Fields that act only in scenes with targets: hashed into pile keys (and pick keys), pinned at
 #: these values in the settle key of the granular experiments, whose scenes hold no targets
-_PILE_ONLY = {("container", "strand_wall_thickness"): None, ("targets", "arc_start"): "tangent"}
+_PILE_ONLY = {("container", "strand_wall_thickness"): None, ("targets", "arc_start"): "tangent",
+              ("targets", "spike_spacing"): None}
 
 #: Fields added after their configs' results were recorded, with the value that reproduces the
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
@@ -430,7 +456,7 @@ _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_it
                 ("container", "strand_wall_thickness"): None,
                 ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0,
                 ("protocol", "drop_in_layers"): False, ("health", "penetration_depth"): "contact",
-                ("targets", "arc_start"): "tangent"}
+                ("targets", "arc_start"): "tangent", ("targets", "spike_spacing"): None}
 
 
 @dataclass(frozen=True)

@@ -232,6 +232,9 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = Fal
     r = tc.thickness / 2
     k_bend = (tc.spiky_bending_stiffness if spiky else tc.bending_stiffness) / l
     ang = np.deg2rad(tc.spike_angle_deg)
+    sites = {}
+    for j, u, k in tc.spike_sites():
+        sites.setdefault(j, []).append((u, k))
     q = np.array([1.0, 0.0, 0.0, 0.0]) if clamped else tc.rest_rotation(i, spiky)
     q_inv = q * [1, -1, -1, -1]
     rz = np.array([0.0, 0.0, 0.0, 1.0])  # pi about z
@@ -258,14 +261,15 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = Fal
         g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, l, 0, 0], size=[r, 0, 0],
                           density=tc.density, rgba=[0.2, 0.65, 0.25, 1] if spiky else [0.85, 0.75, 0.45, 1])
         _set_contact(g, TARGET, cfg, tc.friction)
-        if spiky and j % tc.spike_every == 0:
+        for u, k in (sites.get(j, ()) if spiky else ()):
             # one spike each side, alternating around the stem, pointing towards the tip
-            phi = np.pi / 2 * (j % 4)
+            phi = np.pi / 2 * (k % 4)
             flip = -1.0 if backward else 1.0  # a backward frame has x and y reversed
             for side in (+1, -1):
                 d = np.array([flip * np.cos(ang), flip * side * np.sin(ang) * np.cos(phi),
                               side * np.sin(ang) * np.sin(phi)])
-                p0 = np.array([l / 2, 0, 0])
+                # a backward frame starts at the link's tip end
+                p0 = np.array([l * ((1 - u) if backward else u), 0, 0])
                 sg = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                                    fromto=np.concatenate([p0, p0 + tc.spike_length * d]).tolist(),
                                    size=[tc.spike_thickness / 2, 0, 0], density=tc.density,
