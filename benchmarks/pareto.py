@@ -38,8 +38,9 @@ PRESETS = ("fast", "default", "reference")
 
 
 def _current(rows, label, kind):
-    key = preset_config(label).key()
-    return [r for r in rows if r["kind"] == kind and r["preset"] == label and r["config_key"] == key]
+    cfg = preset_config(label)
+    return [r for r in rows if r["kind"] == kind and r["preset"] == label
+            and r["config_key"] == cfg.key(target_type=r.get("target_type"))]
 
 
 #: the columns that name an accuracy episode (rows without them, e.g. hand-made ones, are one episode each)

@@ -67,12 +67,12 @@ def _settings() -> dict:
         "iterations=6": S(iterations=6),
         "cone=pyramidal": S(cone="pyramidal"),
         "solref=4ms": S(solref=(0.004, 1.0)),
-        "links=10": T(n_links=10),
-        "links=8": T(n_links=8),
-        "links=5": T(n_links=5),
-        "spikes every 2nd link": T(spike_every=2),
-        # the links=N settings above also thin the spikes (one pair a link: 20 / N of reference's);
-        # these keep reference's pair every 5 mm, so that only the strand's resolution changes
+        # these three, as recorded before session 30, also thin the spikes (one pair a link: 20 / N
+        # of reference's pairs); the "spikes 5 mm" ones below change the strand's resolution only
+        "links=10": T(n_links=10, spike_spacing=None),
+        "links=8": T(n_links=8, spike_spacing=None),
+        "links=5": T(n_links=5, spike_spacing=None),
+        "spikes every 2nd link": T(spike_every=2, spike_spacing=None),
         "links=10, spikes 5 mm": T(n_links=10, spike_spacing=0.005),
         "links=8, spikes 5 mm": T(n_links=8, spike_spacing=0.005),
         "links=5, spikes 5 mm": T(n_links=5, spike_spacing=0.005),
@@ -116,7 +116,7 @@ def _is_current(r, keys) -> bool:
 
 def _current_picks(path, settings, args) -> list[dict]:
     """The pick rows of the current physics, this scene and the planned episodes (pile e % piles, seed e)."""
-    keys = {n: c.key() for n, c in settings.items()}
+    keys = {n: c.key(target_type=args.target_type) for n, c in settings.items()}
     scene, plan = _scene(args), {(str(e % args.piles), str(e)) for e in range(args.episodes)}
     return [r for r in _rows_of(path, FIELDS) if _is_current(r, keys) and all(r[k] == v for k, v in scene.items())
             and (r["pile_seed"], r["pick_seed"]) in plan]
@@ -195,7 +195,7 @@ def run(args):
                 continue
             pile = world.pile(e % args.piles, args.target_type, args.nt)
             res = world.pick(pile, PickParams(GrainSpec(args.grain_type), grain_count=args.ng), seed=e)
-            row = dict(setting=name, config_key=cfg.key(), **_scene(args), pile_seed=e % args.piles, pick_seed=e,
+            row = dict(setting=name, config_key=cfg.key(target_type=args.target_type), **_scene(args), pile_seed=e % args.piles, pick_seed=e,
                        n_picked=res.n_picked, picking_ratio=res.picking_ratio, pick_wall_s=round(res.wall_time, 3),
                        pile_wall_s=round(pile.wall_time, 3), healthy=int(res.health.ok and pile.health.ok),
                        max_penetration_ratio=round(max(p.max_penetration_ratio for p in res.health.phases), 3),

@@ -254,8 +254,11 @@ def test_scripted_picker_with_cornered_grains_beats_bars_on_same_seeds():
     """The paper's central contrast through the env and the evaluation: the fixed procedure with
     type-4 grains picks more than the same procedure with type-0 bars, on the same piles and seeds.
     (Against the random policy no claim is made: picks are bimodal, and 4 episodes cannot resolve
-    it; 8 episodes at pick physics 0.3.0 gave 17.0 +- 11.6 against 8.4 +- 10.9, docs/rl.md.)"""
-    kw = dict(n_targets_range=(30, 30), target_type="spiky", preset="fast", pile_pool=2)
+    it; 8 episodes at pick physics 0.3.0 gave 17.0 +- 11.6 against 8.4 +- 10.9, docs/rl.md.)
+    Non-spiky targets: since `fast`'s stems carry reference's spikes (session 30) it lifts a 30-strand
+    spiky pile as rarely as `reference` does (0, 8, 0 and 0 with type 4 here), which 4 episodes
+    cannot tell from bars; a non-spiky pile comes up whole (29 of 30 in each, bars 0 or 1)."""
+    kw = dict(n_targets_range=(30, 30), target_type="non-spiky", preset="fast", pile_pool=2)
     from baselines.evaluate import evaluate
 
     probe = gym.make("TanglePick-v0", **kw)

@@ -805,11 +805,13 @@ def test_freezing_what_the_lift_left_behind_keeps_the_count_and_restores_the_mod
     off = on.replace(protocol=dataclasses.replace(on.protocol, freeze_left_behind=False))
     params = PickParams(GrainSpec(4), grain_count=15)
     w_on, w_off = World(on), World(off)
-    pile = w_off.pile(0, "spiky", 12)
-    # how many freeze is the chaotic pick's, so the machine's: 8 of the 12 frozen and 4 picked on
-    # session 17's machine, 1 and 11 on session 23's (README, "Determinism, and its limit")
+    # a non-spiky pile since session 30: with reference's spikes `fast` lifts nothing from the
+    # spiky pile 0 with seed 1 (it lifted 4 or 11 of 12 with half as many)
+    pile = w_off.pile(1, "non-spiky", 12)
+    # how many freeze is the chaotic pick's, so the machine's: 4 of the 12 frozen and 8 picked on
+    # session 30's machine (README, "Determinism, and its limit")
     r_off = w_off.pick(pile, params, seed=1)
-    pile_on = dataclasses.replace(pile, key=on.pile_key(12, "spiky", 0))
+    pile_on = dataclasses.replace(pile, key=on.pile_key(12, "non-spiky", 1))
     scene = w_on.scene(pile_on, params)
     contype, body_contype = scene.model.geom_contype.copy(), scene.model.body_contype.copy()
     r_on = w_on.pick(pile_on, params, seed=1)
@@ -896,6 +898,29 @@ def test_strand_wall_thickness_acts_on_scenes_with_targets_and_their_keys_only()
         dataclasses.replace(fast.container, strand_wall_thickness=0.0)
 
 
+def test_spike_spacing_enters_the_spiky_keys_only_where_it_changes_the_stems():
+    """A ``spike_spacing`` that lays the spikes out as one pair a link does hashes as None
+    (``reference``'s 20 links at 5 mm: its piles and rows kept their keys); one that does not
+    (``default``'s 10 links) changes the keys of spiky piles and picks only: the non-spiky ones
+    and the granular runs' keep theirs."""
+    ref, de = default_config("reference"), default_config("default")
+
+    def spacing(cfg, v):
+        return cfg.replace(targets=dataclasses.replace(cfg.targets, spike_spacing=v))
+
+    assert ref.targets.spike_spacing == de.targets.spike_spacing == 0.005
+    assert spacing(ref, None).key() == ref.key()
+    assert spacing(ref, None).pile_key(50, "spiky", 0) == ref.pile_key(50, "spiky", 0)
+    old = spacing(de, None)
+    assert de.key() == de.key(target_type="spiky") != old.key()
+    assert de.pile_key(50, "spiky", 0) != old.pile_key(50, "spiky", 0)
+    assert de.key(target_type="non-spiky") == old.key(target_type="non-spiky") == old.key()
+    assert de.pile_key(50, "non-spiky", 0) == old.pile_key(50, "non-spiky", 0)
+    assert de.settle_key() == old.settle_key()
+    assert spacing(de, 0.010).key() == old.key()  # a pair every 10 mm on 10 links: a pair a link
+    assert spacing(de, 0.004).key() not in (de.key(), old.key())
+
+
 def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
     """Knobs added after results were recorded enter the keys only when used, so that the
     reference preset's cached piles and result rows stay valid (and stay apart from users');
@@ -916,8 +941,8 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
     # still give the old keys, and the new one others
     adopted = {("targets", "arc_start"): "chord", ("health", "penetration_depth"): "geometry"}
     for (sub, name), neutral in C._KEY_NEUTRAL.items():
-        if (sub, name) in C._NOT_IN_SETTLE:
-            continue
+        if (sub, name) in C._NOT_IN_SETTLE or (sub, name) == ("targets", "spike_spacing"):
+            continue  # spike_spacing hashes by the layout it makes: the test above
         if (sub, name) in adopted:
             assert getattr(getattr(ref, sub), name) == adopted[sub, name]
             used = changed(sub, name, neutral)

@@ -57,7 +57,7 @@ def grid_pick_params(grain_type: int, n_grains: int) -> PickParams:
 def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset, config_key=None,
             cache_dir=None) -> dict:
     """One pick; worlds (and their pile caches) are kept per worker process."""
-    cfg = checked_config(preset, config_key)
+    cfg = checked_config(preset, config_key, target_type=target_type)
     key = (preset, cache_dir)
     if key not in _WORLDS:
         _WORLDS[key] = World(cfg, cache_dir=cache_dir)
@@ -75,9 +75,9 @@ def plan(a) -> list[dict]:
     else:
         types, nts, ngs, reps = [0, 1, 2, 3, 4], [50, 100, 150, 200], [50, 100, 150, 200], a.replicas
     types, nts, ngs = a.types or types, a.n_targets or nts, a.n_grains or ngs
-    ck = default_config(a.preset).key()
+    cfg = default_config(a.preset)
     return [dict(grain_type=c, target_type=tt, n_targets=nt, n_grains=ng, replica=k, seed=a.seed + k, preset=a.preset,
-                 config_key=ck)
+                 config_key=cfg.key(target_type=tt))
             for tt in a.target_types for nt in nts for ng in ngs for c in types for k in range(reps)]
 
 

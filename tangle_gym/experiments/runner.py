@@ -46,22 +46,24 @@ def append_rows(path, fields, rows) -> None:
         w.writerows(rows)
 
 
-def run_key(cfg, settled: bool = False) -> str:
-    """The key a run's rows carry: ``cfg.key()`` for picks, ``cfg.settle_key()`` for the granular
-    experiments (``settled``), which no pick-only constant or pick physics can change."""
-    return cfg.settle_key() if settled else cfg.key()
+def run_key(cfg, settled: bool = False, target_type: str | None = None) -> str:
+    """The key a run's rows carry: ``cfg.key(target_type=...)`` for picks, ``cfg.settle_key()``
+    for the granular experiments (``settled``), which no pick-only constant or pick physics can
+    change."""
+    return cfg.settle_key() if settled else cfg.key(target_type=target_type)
 
 
-def checked_config(preset: str, config_key=None, settled: bool = False):
+def checked_config(preset: str, config_key=None, settled: bool = False, target_type: str | None = None):
     """The preset's WorldConfig; raises when a replica was planned for other physics (``config_key``:
     its :func:`run_key`, a hash of the constants and the physics version), e.g. Ray workers
     running another version of tangle-gym than the process that planned the run."""
     from ..world import default_config
 
     cfg = default_config(preset)
-    if config_key is not None and str(config_key) != run_key(cfg, settled):
+    key = run_key(cfg, settled, target_type)
+    if config_key is not None and str(config_key) != key:
         raise RuntimeError(f"replica planned for config {config_key}, but this worker's {preset!r} is "
-                           f"{run_key(cfg, settled)}: the workers run another version of tangle-gym")
+                           f"{key}: the workers run another version of tangle-gym")
     return cfg
 
 

@@ -187,13 +187,15 @@ class TargetConfig:
     spike_thickness: float = 0.001
     spike_every: int = 1
     #: m between a stem's spike pairs along it (None: one pair per ``spike_every`` links, the
-    #: layout of the piles and rows recorded before session 30).  The pairs sit at
-    #: ``(k + 1/2) * spike_spacing`` from the base (the spacing rounded so that a whole number of
-    #: pairs fits the length), each on the link that holds that point: the spiky target is then
-    #: the same for every ``n_links``.  With None a 10-link stem has half the spikes of a 20-link
-    #: one, and spikes on every 2nd link over-pick by +0.14 to +0.24 (docs/performance.md).  At
-    #: 5 mm, 20 links (``reference``) give the same model as None
-    spike_spacing: float | None = None
+    #: layout of every preset until session 30).  The pairs sit at ``(k + 1/2) * spike_spacing``
+    #: from the base (the spacing rounded so that a whole number of pairs fits the length), each
+    #: on the link that holds that point: the spiky target is then the same for every
+    #: ``n_links``.  With None a 10-link stem (``default``) had half the spikes of ``reference``'s
+    #: 20-link one and an 8-link stem (``fast``) 40 %, and fewer spikes lift whole spiky nests:
+    #: 5 mm took ``default``'s 50/50 spiky bias from +0.071 +- 0.062 to -0.001 +- 0.014 and
+    #: ``fast``'s 20/20 one from +0.35 to -0.01 (docs/performance.md, "Session 30").  At 20 links
+    #: 5 mm is the one-pair-a-link model, and hashes as it (``reference`` kept its keys)
+    spike_spacing: float | None = 0.005
     #: which link carries a strand's free joint: "middle" halves the depth of the kinematic tree
     #: (the same mechanics; at 50 spiky strands J M^-1 J' 15 to 45 % cheaper, a lift or hold step
     #: about 20 % cheaper, drop and approach within noise, measured); "base" is the plain chain a
@@ -234,7 +236,8 @@ class TargetConfig:
             if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v <= self.length):
                 raise ValueError(f"spike_spacing must be None or in (0, length={self.length}] m, got {v!r}")
             if self.spike_every != 1:
-                raise ValueError("give spike_spacing or spike_every, not both (spike_every counts links)")
+                raise ValueError("give spike_spacing or spike_every, not both (spike_every counts links: "
+                                 "set spike_spacing=None to use it)")
         if self.root not in ("middle", "base"):
             raise ValueError(f"root must be 'middle' or 'base', got {self.root!r}")
         for n in ("curl_radius", "curl_pitch", "spiky_curl_radius"):
@@ -449,6 +452,12 @@ _NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_
 _PILE_ONLY = {("container", "strand_wall_thickness"): None, ("targets", "arc_start"): "tangent",
               ("targets", "spike_spacing"): None}
 
+#: Fields that act only on spiky strands, with the value that reproduces the physics recorded
+#: before them: the keys of non-spiky piles and picks (:meth:`WorldConfig.key` with
+#: ``target_type="non-spiky"``, :meth:`WorldConfig.pile_key`) hash them at it, so that a preset
+#: that changes them keeps its non-spiky piles and rows (the physics of non-spiky strands is the same)
+_SPIKY_ONLY = {("targets", "spike_spacing"): None}
+
 #: Fields added after their configs' results were recorded, with the value that reproduces the
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
 #: caches and result rows of configs that do not use it stay valid (tested)
@@ -477,10 +486,25 @@ class WorldConfig:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
-    def key(self, *parts) -> str:
+    def _hashed(self) -> dict:
+        """:meth:`to_dict` as the keys hash it: a ``spike_spacing`` that lays the spikes out as
+        one pair a link does is hashed as None (the same stems, the same physics, the same key)."""
+        d = self.to_dict()
+        t = self.targets
+        if t.spike_spacing is not None and t.spike_sites() == dataclasses.replace(t, spike_spacing=None).spike_sites():
+            d["targets"]["spike_spacing"] = None
+        return d
+
+    def key(self, *parts, target_type: str | None = None) -> str:
         """Stable hash of every constant, the pick physics and the MuJoCo version (and
-        ``parts``): the key of picks and of their result rows."""
-        return self._digest(PICK_PHYSICS, self.to_dict(), parts)
+        ``parts``): the key of picks and of their result rows.  ``target_type`` (the picks'
+        targets) ``"non-spiky"`` hashes the spiky-only constants (``_SPIKY_ONLY``) at their old
+        values; None or ``"spiky"`` hashes them as they are."""
+        d = self._hashed()
+        if target_type == "non-spiky":
+            for (sub, name), value in _SPIKY_ONLY.items():
+                d[sub][name] = value
+        return self._digest(PICK_PHYSICS, d, parts)
 
     def settle_key(self, *parts) -> str:
         """Stable hash of what a granular experiment depends on (and ``parts``): every constant
@@ -489,7 +513,7 @@ class WorldConfig:
         return self._settle_digest(parts, {**_NOT_IN_SETTLE, **_PILE_ONLY})
 
     def _settle_digest(self, parts, pinned: dict) -> str:
-        d = self.to_dict()
+        d = self._hashed()
         for (sub, name), value in pinned.items():
             d[sub][name] = value
         return self._digest(SETTLE_PHYSICS, d, parts)
@@ -506,8 +530,9 @@ class WorldConfig:
 
     def pile_key(self, n_targets: int, target_type: str, seed: int) -> str:
         """The cache key of the settled pile (seed, target type, count) of this physics: the
-        settle key's constants and the pile-only ones."""
-        return self._settle_digest(("pile", n_targets, target_type, seed), _NOT_IN_SETTLE)
+        settle key's constants and the pile-only ones (the spiky-only ones of a spiky pile)."""
+        pinned = {**_NOT_IN_SETTLE, **(_SPIKY_ONLY if target_type == "non-spiky" else {})}
+        return self._settle_digest(("pile", n_targets, target_type, seed), pinned)
 
 
 def _reference() -> WorldConfig:
@@ -520,6 +545,9 @@ def _reference() -> WorldConfig:
 
 
 def _default() -> WorldConfig:
+    # 10-link strands with reference's spike pair every 5 mm (TargetConfig.spike_spacing, session
+    # 30): with a pair a link (half reference's spikes) default lifted whole spiky nests that
+    # reference does not, +0.071 +- 0.062 over 72 spiky 50/50 episodes; with 5 mm -0.001 +- 0.014
     return WorldConfig(preset="default", solver=SolverConfig(settle_iterations=20),
                        magnet=MagnetConfig(start_clearance=0.005),
                        protocol=ProtocolConfig(freeze_left_behind=True))
@@ -541,6 +569,9 @@ def _fast() -> WorldConfig:
         # (+0.128 at 20 mm), non-spiky -0.046 +- 0.244 (+0.040), all 48 picks healthy
         # (docs/performance.md, "Session 19")
         magnet=MagnetConfig(start_clearance=0.005),
+        # 8 links, with reference's spike pair every 5 mm since session 30 (8 pairs a stem, 40 %
+        # of reference's, before): at 20/20 spiky +0.348 +- 0.239 against reference with a pair a
+        # link (9 whole nests of 20), -0.008 +- 0.141 with 5 mm (2, as reference)
         targets=TargetConfig(n_links=8),
         protocol=ProtocolConfig(shake_time=0.6, settle_time=0.3, drop_settle_time=0.2, hold_time=0.15,
                                 freeze_left_behind=True),
