@@ -98,7 +98,8 @@ def run_episode(kind, world: World, nt, ng, grain_type, target_type, pile_seed, 
         pile = world.pile(pile_seed, target_type, nt)
         res = world.pick(pile, params, seed=pick_seed)
         pile_wall, episode = pile.wall_time, res.wall_time
-    return dict(kind=kind, preset=world.cfg.preset, config_key=world.cfg.key(target_type=target_type), n_targets=nt, n_grains=ng, grain_type=grain_type,
+    return dict(kind=kind, preset=world.cfg.preset, config_key=world.cfg.key(target_type=target_type),
+                n_targets=nt, n_grains=ng, grain_type=grain_type,
                 target_type=target_type, pile_seed=pile_seed, pick_seed=pick_seed, n_picked=res.n_picked,
                 picking_ratio=res.picking_ratio, grains_lifted=res.grains_lifted, pick_wall_s=round(res.wall_time, 3),
                 pile_wall_s=round(pile_wall, 3), episode_wall_s=round(episode, 3), sim_s=round(res.sim_time, 4),

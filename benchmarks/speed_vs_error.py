@@ -67,7 +67,7 @@ def _settings() -> dict:
         "iterations=6": S(iterations=6),
         "cone=pyramidal": S(cone="pyramidal"),
         "solref=4ms": S(solref=(0.004, 1.0)),
-        # these three, as recorded before session 30, also thin the spikes (one pair a link: 20 / N
+        # these four, as recorded before session 30, also thin the spikes (one pair a link: 20 / N
         # of reference's pairs); the "spikes 5 mm" ones below change the strand's resolution only
         "links=10": T(n_links=10, spike_spacing=None),
         "links=8": T(n_links=8, spike_spacing=None),
@@ -195,7 +195,8 @@ def run(args):
                 continue
             pile = world.pile(e % args.piles, args.target_type, args.nt)
             res = world.pick(pile, PickParams(GrainSpec(args.grain_type), grain_count=args.ng), seed=e)
-            row = dict(setting=name, config_key=cfg.key(target_type=args.target_type), **_scene(args), pile_seed=e % args.piles, pick_seed=e,
+            row = dict(setting=name, config_key=cfg.key(target_type=args.target_type), **_scene(args),
+                       pile_seed=e % args.piles, pick_seed=e,
                        n_picked=res.n_picked, picking_ratio=res.picking_ratio, pick_wall_s=round(res.wall_time, 3),
                        pile_wall_s=round(pile.wall_time, 3), healthy=int(res.health.ok and pile.health.ok),
                        max_penetration_ratio=round(max(p.max_penetration_ratio for p in res.health.phases), 3),

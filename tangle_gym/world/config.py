@@ -178,7 +178,7 @@ class TargetConfig:
     #: 1.0 locked the curled strands of a pile into one network (0, 14 or all 50 picked); 0.5 is
     #: about yarn on steel
     friction: float = 0.5
-    #: spiky targets: one pair of spikes per `spike_every` links, each spike a capsule
+    #: spiky targets: one pair of spikes per `spike_every` links (with `spike_spacing` None), each spike a capsule
     #: spike length (m); 6 mm spikes on 2e-6 stems made a nest that held the grains against the
     #: magnet (a third of the grains stayed behind, 0 to 2 targets picked): 4 mm
     spike_length: float = 0.004
