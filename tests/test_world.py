@@ -949,8 +949,7 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
             used = changed(sub, name, neutral)
         else:
             assert getattr(getattr(ref, sub), name) == neutral
-            valid = {("container", "strand_wall_thickness"): 0.004, ("targets", "spike_spacing"): 0.01}
-            used = changed(sub, name, valid.get((sub, name), other(neutral)))
+            used = changed(sub, name, other(0.004 if neutral is None and sub == "container" else neutral))
         assert used.key() != ref.key() and used.pile_key(50, "spiky", 0) != ref.pile_key(50, "spiky", 0), (sub, name)
         # pile-only fields stay out of the granular runs' key
         assert (used.settle_key() == ref.settle_key()) == ((sub, name) in C._PILE_ONLY), (sub, name)
