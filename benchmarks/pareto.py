@@ -1,11 +1,12 @@
 """Speed against picking-ratio error of presets and their one-knob variants, with the Pareto front.
 
-    python benchmarks/pareto.py [--accuracy benchmarks/results/accuracy.csv]
+    python benchmarks/pareto.py [--accuracy benchmarks/results/accuracy.csv [more.csv ...]]
                                 [--speed benchmarks/results/speed_pareto.csv] [--plot docs/img/pareto.png]
 
 Joins two measurements made by ``bench_world.py`` for the same preset labels (``default``,
-``default:solver.iterations=20``, ...; rows are matched on the label *and* the hash of its
-current physics, so rows of older physics are ignored):
+``default:solver.iterations=20``, ...; rows are matched on the hash of the label's current
+physics, so rows of older physics are ignored, and rows of the same physics under another label,
+a probe that a preset adopted, count: see ``_current``):
 
 * the error: mean picking ratio minus ``reference``'s over the same episodes, with its 95 %
   Welch interval, from ``bench_world.py accuracy`` (20 episodes each);
@@ -38,9 +39,22 @@ PRESETS = ("fast", "default", "reference")
 
 
 def _current(rows, label, kind):
+    """The rows of ``kind`` whose physics is ``label``'s current physics.  A row counts when its
+    ``config_key`` is the key of ``label``'s config under the row's own preset name: the key hashes
+    the name, so a probe's rows (``default:targets.spike_spacing=0.005``) count for a preset whose
+    config is now the probe's but for its name (``default`` since session 30), and rows of a
+    preset's older physics count for the probe that restores it (``default``'s rows of before
+    session 30 for ``default:targets.spike_spacing=None``), never for the preset itself."""
     cfg = preset_config(label)
-    return [r for r in rows if r["kind"] == kind and r["preset"] == label
-            and r["config_key"] == cfg.key(target_type=r.get("target_type"))]
+    keys = {}
+
+    def key(r):
+        k = (r["preset"], r.get("target_type"))
+        if k not in keys:
+            keys[k] = cfg.replace(preset=r["preset"]).key(target_type=r.get("target_type"))
+        return keys[k]
+
+    return [r for r in rows if r["kind"] == kind and r["config_key"] == key(r)]
 
 
 #: the columns that name an accuracy episode (rows without them, e.g. hand-made ones, are one episode each)
@@ -57,8 +71,15 @@ def summarise(acc_rows, speed_rows) -> list[dict]:
     designs, e.g. 20 episodes on 4 piles and 32 on 8, and the labels must be compared on the same
     episodes), and the median pick time."""
     labels = list(dict.fromkeys(r["preset"] for r in speed_rows))
-    per = {lb: {_episode(r, i): float(r["picking_ratio"]) for i, r in enumerate(_current(acc_rows, lb, "accuracy"))}
-           for lb in dict.fromkeys(["reference"] + labels)}
+    per = {}
+    for lb in dict.fromkeys(["reference"] + labels):
+        per[lb] = {}
+        for i, r in enumerate(_current(acc_rows, lb, "accuracy")):
+            e, v = _episode(r, i), float(r["picking_ratio"])
+            if per[lb].get(e, v) != v:  # the same physics and seeds twice (e.g. two joined CSVs) must agree
+                raise SystemExit(f"{lb}: episode {e} has two picking ratios ({per[lb][e]} and {v}) in the "
+                                 "accuracy rows of its physics: rows of different runs mixed up?")
+            per[lb][e] = v
     if len(per["reference"]) < 2:
         raise SystemExit("no current reference rows in the accuracy CSV: run bench_world.py accuracy first")
     timed = {lb: [float(r["pick_wall_s"]) for r in _current(speed_rows, lb, "speed")] for lb in labels}
@@ -129,11 +150,15 @@ def report(summary, plot=None):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--accuracy", default="benchmarks/results/accuracy.csv")
+    ap.add_argument("--accuracy", nargs="+", default=["benchmarks/results/accuracy.csv"],
+                    help="one or more accuracy CSVs (their rows are joined)")
     ap.add_argument("--speed", default="benchmarks/results/speed_pareto.csv")
     ap.add_argument("--plot", default="docs/img/pareto.png")
     a = ap.parse_args(argv)
-    report(summarise(read_rows(a.accuracy), read_rows(a.speed)), a.plot)
+    for f in (*a.accuracy, a.speed):
+        if not Path(f).exists():
+            raise SystemExit(f"{f}: no such file")
+    report(summarise([r for f in a.accuracy for r in read_rows(f)], read_rows(a.speed)), a.plot)
 
 
 if __name__ == "__main__":

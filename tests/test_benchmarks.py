@@ -75,6 +75,31 @@ def test_pareto_compares_every_label_on_the_episodes_they_all_ran(capsys):
         summarise(acc, [dict(r, config_key="stale") for r in speed])
 
 
+def test_pareto_counts_rows_by_their_physics_not_their_label():
+    """A probe's rows count for a preset whose config is the probe's but for its name (a probe the
+    preset adopted), and a preset's rows of older physics count for the probe that restores that
+    physics, not for the preset; rows of the same episode that disagree are an error."""
+    from bench_world import preset_config
+    from pareto import summarise
+
+    def row(label, ep, ratio, key_of=None, kind="accuracy"):
+        # key_of: the label whose physics the row holds, hashed under the row's own name ``label``
+        cfg = preset_config(key_of or label).replace(preset=label)
+        return dict(kind=kind, preset=label, config_key=cfg.key(), n_targets="50", n_grains="50", grain_type="4",
+                    target_type="spiky", pile_seed="0", pick_seed=str(ep), picking_ratio=str(ratio), pick_wall_s="1")
+
+    assert preset_config("default:solver.iterations=30").replace(preset="default") == preset_config("default")
+    acc = [row("reference", e, 0.0) for e in range(3)]
+    acc += [row("default:solver.iterations=30", e, 0.1) for e in range(3)]  # the probe default adopted
+    acc += [row("default", e, 0.4, key_of="default:solver.iterations=20") for e in range(3)]  # default's old physics
+    speed = [row(lb, 0, 0, kind="speed") for lb in ("reference", "default", "default:solver.iterations=20")]
+    s = {x["label"]: x for x in summarise(acc, speed)}
+    assert s["default"]["diff"] == pytest.approx(0.1) and s["default"]["n"] == 3
+    assert s["default:solver.iterations=20"]["diff"] == pytest.approx(0.4)
+    with pytest.raises(SystemExit, match="two picking ratios"):
+        summarise(acc + [row("default", 0, 0.9)], speed)
+
+
 def test_phase_times_runs_variants_on_the_same_piles_and_leaves_the_scene_as_it_was(capsys):
     import mujoco
     from phase_times import main, timed_pick
