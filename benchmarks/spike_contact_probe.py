@@ -26,9 +26,10 @@ from bench_world import preset_config  # noqa: E402
 
 from tangle_gym.geometry import GrainSpec  # noqa: E402
 from tangle_gym.world import PickParams, World  # noqa: E402
+from tangle_gym.world.scene import GRAIN, MAGNET, STATIC, TARGET  # noqa: E402
 
-#: a contype bit no group of tangle_gym.world.scene uses (STATIC, GRAIN, TARGET, MAGNET = 1, 2, 4, 8)
-SPIKE_BIT = 16
+#: a contype bit above every contact group of tangle_gym.world.scene (16 with its 1, 2, 4, 8)
+SPIKE_BIT = 1 << (STATIC | GRAIN | TARGET | MAGNET).bit_length()
 
 
 def classes(scene):
@@ -60,7 +61,7 @@ def main(argv=None):
         def obs(phase, _scene, data):
             frames.setdefault(phase, []).append((data.qpos.copy(), data.mocap_pos.copy()))
 
-        contype, conaffinity = m.geom_contype[spikes].copy(), m.geom_conaffinity[spikes].copy()
+        contype = m.geom_contype[spikes].copy()  # the probe changes only the spikes' contype
         runs = {}
         try:
             for label in ("all contacts", "no spike-spike"):
@@ -73,7 +74,7 @@ def main(argv=None):
                 runs[label] = (time.perf_counter() - t0, r.n_picked, r.health.ok)
             filtered = counts(m, frames["approach"][len(frames["approach"]) // 2], links, spikes)
         finally:
-            m.geom_contype[spikes], m.geom_conaffinity[spikes] = contype, conaffinity
+            m.geom_contype[spikes] = contype
         print(f"pile {p}: {len(links)} stem links, {len(spikes)} spikes")
         for phase in ("drop", "approach", "lift"):
             c = counts(m, frames[phase][len(frames[phase]) // 2], links, spikes)
