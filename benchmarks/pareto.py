@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
-from speed_vs_error import _pareto, plain_log_x  # noqa: E402
+from speed_vs_error import _pareto, abs_error_bars, plain_log_x  # noqa: E402
 
 from tangle_gym.experiments.fitting import save_figure, welch_diff  # noqa: E402
 from tangle_gym.experiments.runner import read_rows  # noqa: E402
@@ -134,14 +134,14 @@ def report(summary, plot=None):
         ax.plot([p[0] for p in f], [p[1] for p in f], "-", color="C0", lw=1, label="Pareto front")
         for i, s in enumerate(summary):
             preset = s["label"] in PRESETS
-            ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=s["ci"], fmt="s" if preset else "o", capsize=2,
+            ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=abs_error_bars(s["diff"], s["ci"]), fmt="s" if preset else "o", capsize=2,
                         color="C3" if preset else ("C0" if i in front else "0.5"), ms=7 if preset else 5)
             ax.annotate(s["label"].replace("solver.", ""), (s["pick_s"], abs(s["diff"])), fontsize=6,
                         xytext=(4, 3), textcoords="offset points")
         ax.axhline(0.05, color="k", ls=":", lw=1, label="goal: within 0.05 of reference")
         plain_log_x(ax)
         ax.set_xlabel("wall time per pick (s, median, one run)")
-        ax.set_ylabel("|mean picking ratio - reference's| (95 % CI)")
+        ax.set_ylabel("|mean picking ratio - reference's| (95 % CI, cut at 0)")
         ax.set_title("Presets (squares) and one-knob variants, 50 spiky / 50 type-4", fontsize=9)
         ax.legend(fontsize=7)
         fig.tight_layout()

@@ -157,6 +157,14 @@ def _pareto(points):
     return keep
 
 
+def abs_error_bars(diff, ci):
+    """The 95 % interval of ``diff`` (``diff`` +- ``ci``) carried onto ``|diff|``, as matplotlib's
+    asymmetric ``yerr`` pair ``(below, above)``: the bar ends at 0 where the interval holds 0,
+    never below it."""
+    d = abs(float(diff))
+    return [[min(float(ci), d)], [float(ci)]]
+
+
 def plain_log_x(ax):
     """A log x axis labelled 2, 5, 10, 20 (matplotlib's default writes 2x10^0)."""
     import matplotlib.ticker
@@ -271,7 +279,7 @@ def _plot(summary, path):
     lines = []
     for i, s in enumerate(summary):
         preset = s["setting"].startswith("preset") or s["setting"] == "reference"
-        ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=s["diff_ci"], fmt="s" if preset else "o",
+        ax.errorbar(s["pick_s"], abs(s["diff"]), yerr=abs_error_bars(s["diff"], s["diff_ci"]), fmt="s" if preset else "o",
                     color="C3" if preset else ("C0" if i in front else "0.6"), ms=7 if preset else 5, capsize=2)
         ax.annotate(str(i + 1), (s["pick_s"], abs(s["diff"])), fontsize=7, xytext=(3, 3 - 8 * (i % 2)),
                     textcoords="offset points")
@@ -283,7 +291,7 @@ def _plot(summary, path):
     plain_log_x(ax)
     ax.set_xlabel("wall time per pick episode (s, median)"
                   + ("; *: re-timed together in one run" if any(s.get("retimed") for s in summary) else ""))
-    ax.set_ylabel("|mean picking ratio - reference| (95 % CI bars)")
+    ax.set_ylabel("|mean picking ratio - reference| (95 % CI bars, cut at 0)")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("Speed against error, one knob at a time from `reference` (squares: presets)", fontsize=9)
     fig.tight_layout()

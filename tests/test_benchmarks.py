@@ -29,6 +29,17 @@ def test_preset_variants_change_one_knob_and_their_hash():
         preset_config("default:solver.iterations=0")
 
 
+def test_abs_error_bars_are_the_interval_carried_onto_the_absolute_difference():
+    from speed_vs_error import abs_error_bars
+
+    # an interval that holds 0: the bar on |diff| stops at 0, not below it
+    assert abs_error_bars(-0.001, 0.014) == [[pytest.approx(0.001)], [pytest.approx(0.014)]]
+    assert abs_error_bars(0.02, 0.05) == [[pytest.approx(0.02)], [pytest.approx(0.05)]]
+    # an interval clear of 0, either sign: symmetric, as the signed interval
+    for d in (0.071, -0.071):
+        assert abs_error_bars(d, 0.062) == [[pytest.approx(0.062)], [pytest.approx(0.062)]]
+
+
 def test_pareto_join_uses_current_rows_and_marks_the_front():
     from bench_world import preset_config
     from pareto import summarise
