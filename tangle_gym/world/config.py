@@ -196,6 +196,12 @@ class TargetConfig:
     #: ``fast``'s 20/20 one from +0.35 to -0.01 (docs/performance.md, "Session 30").  At 20 links
     #: 5 mm is the one-pair-a-link model, and hashes as it (``reference`` kept its keys)
     spike_spacing: float | None = 0.005
+    #: False: a contact between two spikes is frictionless (the spike geoms get condim 1; MuJoCo
+    #: gives a pair the larger condim of its two geoms, so a spike keeps its friction against
+    #: stems, grains, walls and the magnet).  A probe of session 33: spike-spike contacts are
+    #: about 30 % of a spiky pile's, and condim 1 takes two of their three constraint rows
+    #: (docs/performance.md, "Session 33").  True in every preset
+    spike_spike_friction: bool = True
     #: which link carries a strand's free joint: "middle" halves the depth of the kinematic tree
     #: (the same mechanics; at 50 spiky strands J M^-1 J' 15 to 45 % cheaper, a lift or hold step
     #: about 20 % cheaper, drop and approach within noise, measured); "base" is the plain chain a
@@ -248,6 +254,8 @@ class TargetConfig:
             raise ValueError(f"curl_spread must be in [0, 1), got {self.curl_spread!r}")
         if self.arc_start not in ("chord", "tangent"):
             raise ValueError(f"arc_start must be 'chord' or 'tangent', got {self.arc_start!r}")
+        if not isinstance(self.spike_spike_friction, (bool, np.bool_)):
+            raise ValueError(f"spike_spike_friction must be True or False, got {self.spike_spike_friction!r}")
 
     @property
     def link_length(self) -> float:
@@ -450,13 +458,13 @@ _NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_
 #: Fields that act only in scenes with targets: hashed into pile keys (and pick keys), pinned at
 #: these values in the settle key of the granular experiments, whose scenes hold no targets
 _PILE_ONLY = {("container", "strand_wall_thickness"): None, ("targets", "arc_start"): "tangent",
-              ("targets", "spike_spacing"): None}
+              ("targets", "spike_spacing"): None, ("targets", "spike_spike_friction"): True}
 
 #: Fields that act only on spiky strands, with the value that reproduces the physics recorded
 #: before them: the keys of non-spiky piles and picks (:meth:`WorldConfig.key` with
 #: ``target_type="non-spiky"``, :meth:`WorldConfig.pile_key`) hash them at it, so that a preset
 #: that changes them keeps its non-spiky piles and rows (the physics of non-spiky strands is the same)
-_SPIKY_ONLY = {("targets", "spike_spacing"): None}
+_SPIKY_ONLY = {("targets", "spike_spacing"): None, ("targets", "spike_spike_friction"): True}
 
 #: Fields added after their configs' results were recorded, with the value that reproduces the
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
@@ -465,7 +473,8 @@ _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_it
                 ("container", "strand_wall_thickness"): None,
                 ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0,
                 ("protocol", "drop_in_layers"): False, ("health", "penetration_depth"): "contact",
-                ("targets", "arc_start"): "tangent", ("targets", "spike_spacing"): None}
+                ("targets", "arc_start"): "tangent", ("targets", "spike_spacing"): None,
+                ("targets", "spike_spike_friction"): True}
 
 
 @dataclass(frozen=True)

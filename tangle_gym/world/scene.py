@@ -275,6 +275,8 @@ def _add_target(spec, cfg: WorldConfig, i: int, spiky: bool, clamped: bool = Fal
                                    size=[tc.spike_thickness / 2, 0, 0], density=tc.density,
                                    rgba=[0.25, 0.55, 0.2, 1])
                 _set_contact(sg, TARGET, cfg, tc.friction)
+                if not tc.spike_spike_friction:
+                    sg.condim = 1  # a pair takes the larger condim: only spike-spike contacts lose friction
         bodies[j] = body
         return body
 
