@@ -6,7 +6,8 @@ Run: python benchmarks/step_profile.py [--preset default] [--target-type non-spi
 Runs one pick with an observer that saves the state in the middle of each phase, then steps
 ``--steps`` steps from each saved state and prints ms per step, contacts, constraint rows and
 the timers (collision, J M^-1 J' projection, solver).  ``--options`` also times solver options
-one at a time (iterations, cone, islands, warm start, integrator) and MuJoCo's engine thread
+one at a time (iterations, cone, islands, warm start, integrator, frictionless spike-spike
+contacts on a spiky pile) and MuJoCo's engine thread
 pool (``mju_threadpool``, 1 and 2 threads) from the approach state.  ``--preset`` may carry
 ``bench_world.py``'s changes (``default:container.diameter=0.2``).  ``J nnz`` and ``AR nnz``
 are the mean non-zeros per constraint row of the Jacobian and of J M^-1 J' (what a PGS sweep
@@ -133,6 +134,12 @@ def main(argv=None):
         for sol, its in (("Newton", (2, 5)), ("CG", (20, 50))):
             opts += [(f"{sol} {k}", lambda mm, sol=sol, k=k: (setattr(mm.opt, "solver", _SOLVERS[sol]),
                                                               setattr(mm.opt, "iterations", k))) for k in its]
+        # frictionless spike-spike contacts (TargetConfig.spike_spike_friction=False, session 33) on
+        # this scene's pile: the spikes are a stem body's geoms after its first (the capsule)
+        spikes = [g for b in np.unique(m.geom_bodyid[scene.target_geoms])
+                  for g in range(m.body_geomadr[b] + 1, m.body_geomadr[b] + m.body_geomnum[b])]
+        if spikes:
+            opts.append(("spike-spike condim 1", lambda mm: mm.geom_condim.__setitem__(spikes, 1)))
         for name, f in opts:
             m2 = m.__copy__()
             f(m2)

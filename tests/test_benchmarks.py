@@ -307,6 +307,19 @@ def test_step_profile_options_time_the_primal_solvers_too(capsys):
         assert name in opts and opts[name].rstrip().endswith("x)"), opts  # timed; no warning on this tiny scene
 
 
+def test_step_profile_options_time_frictionless_spike_spike_contacts_on_spiky_piles_only(capsys):
+    from step_profile import main
+
+    def options(target_type):
+        main(["--preset", "fast:container.diameter=0.05", "--nt", "3", "--ng", "2", "--steps", "2", "--options",
+              "--target-type", target_type])
+        return {ln.split(":")[0].strip(): ln for ln in capsys.readouterr().out.split("solver options")[1].splitlines()[1:]}
+
+    spiky = options("spiky")
+    assert "spike-spike condim 1" in spiky and spiky["spike-spike condim 1"].rstrip().endswith("x)"), spiky
+    assert "spike-spike condim 1" not in options("non-spiky")
+
+
 def test_stress_prints_both_penetration_readings_and_the_verdict(capsys):
     from stress import main
 
