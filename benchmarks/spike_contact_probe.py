@@ -20,6 +20,7 @@ from collections import Counter
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
@@ -34,10 +35,8 @@ SPIKE_BIT = 1 << (STATIC | GRAIN | TARGET | MAGNET).bit_length()
 
 def classes(scene):
     """(link geom ids, spike geom ids) of the scene's strands: a link body's first geom is its capsule."""
-    m = scene.model
-    targets = set(scene.target_geoms.tolist())
-    links = {int(m.body_geomadr[b]) for b in range(m.nbody) if int(m.body_geomadr[b]) in targets}
-    return links, sorted(targets - links)
+    spikes = scene.spike_geoms
+    return set(np.setdiff1d(scene.target_geoms, spikes).tolist()), spikes.tolist()
 
 
 def main(argv=None):

@@ -134,11 +134,9 @@ def main(argv=None):
         for sol, its in (("Newton", (2, 5)), ("CG", (20, 50))):
             opts += [(f"{sol} {k}", lambda mm, sol=sol, k=k: (setattr(mm.opt, "solver", _SOLVERS[sol]),
                                                               setattr(mm.opt, "iterations", k))) for k in its]
-        # frictionless spike-spike contacts (TargetConfig.spike_spike_friction=False, session 33) on
-        # this scene's pile: the spikes are a stem body's geoms after its first (the capsule)
-        spikes = [g for b in np.unique(m.geom_bodyid[scene.target_geoms])
-                  for g in range(m.body_geomadr[b] + 1, m.body_geomadr[b] + m.body_geomnum[b])]
-        if spikes:
+        # frictionless spike-spike contacts (TargetConfig.spike_spike_friction=False, session 33)
+        spikes = scene.spike_geoms
+        if len(spikes):
             opts.append(("spike-spike condim 1", lambda mm: mm.geom_condim.__setitem__(spikes, 1)))
         for name, f in opts:
             m2 = m.__copy__()

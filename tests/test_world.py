@@ -306,7 +306,7 @@ def test_spike_spacing_keeps_the_spiky_target_when_the_links_change():
 
 def _stacked_spiky_pair_contacts(spike_spike_friction):
     """Two straight spiky stems, the second 0.3 mm above the first (every geom overlaps its twin):
-    (contact dims by the classes of their two geoms, the model)."""
+    (contact dims by the classes of their two geoms, the model, the spike geoms)."""
     t = dataclasses.replace(CFG.targets, curl_radius=0.0, spiky_curl_radius=0.0,
                             spike_spike_friction=spike_spike_friction)
     sc = build_scene(CFG.replace(targets=t), [], 2, "spiky")
@@ -315,13 +315,14 @@ def _stacked_spiky_pair_contacts(spike_spike_friction):
     d.qpos[a:a + 3], d.qpos[b:b + 3] = [0, 0, 0.02], [0, 0, 0.0203]
     mujoco.mj_forward(m, d)
     links = {int(m.body_geomadr[bd]) for bds in sc.target_bodies for bd in bds}
+    assert set(sc.spike_geoms.tolist()) == set(sc.target_geoms.tolist()) - links
     targets, dims = set(sc.target_geoms.tolist()), {}
     for c in d.contact[:d.ncon]:
         if not {c.geom1, c.geom2} <= targets:
             continue  # a stem's end on the container
         pair = tuple(sorted("link" if g in links else "spike" for g in (c.geom1, c.geom2)))
         dims.setdefault(pair, set()).add(int(c.dim))
-    return dims, m, links
+    return dims, m, sc.spike_geoms
 
 
 def test_spike_spike_friction_off_makes_only_spike_spike_contacts_frictionless():
@@ -329,12 +330,10 @@ def test_spike_spike_friction_off_makes_only_spike_spike_contacts_frictionless()
     condim, so only contacts between two spikes lose their friction rows, and a spike keeps its
     friction on a stem.  Built from constructed states: two stacked stems."""
     on, m_on, _ = _stacked_spiky_pair_contacts(True)
-    off, m_off, links = _stacked_spiky_pair_contacts(False)
+    off, m_off, spikes = _stacked_spiky_pair_contacts(False)
     assert set(on) == set(off) == {("link", "link"), ("link", "spike"), ("spike", "spike")}
     assert all(v == {3} for v in on.values())
     assert off == {("link", "link"): {3}, ("link", "spike"): {3}, ("spike", "spike"): {1}}
-    spikes = [g for g in range(m_off.ngeom) if m_off.geom_bodyid[g] > 0 and g not in links
-              and m_off.geom_contype[g] == TARGET]
     assert len(spikes) == 2 * 40 and set(m_off.geom_condim[spikes]) == {1} and set(m_on.geom_condim[spikes]) == {3}
     np.testing.assert_array_equal(m_off.geom_friction, m_on.geom_friction)
     for bad in (0, 1, "no", None):

@@ -106,6 +106,13 @@ class Scene:
         return len(self.target_bodies)
 
     @property
+    def spike_geoms(self) -> np.ndarray:
+        """Geom ids of the spikes of spiky strands (a stem link's geoms after its first, its
+        capsule), shape (n,); empty for non-spiky strands."""
+        first = self.model.body_geomadr[self.model.geom_bodyid[self.target_geoms]]
+        return self.target_geoms[self.target_geoms != first]
+
+    @property
     def grain_masses(self) -> np.ndarray:
         return self.model.body_mass[self.grain_body].copy()
 
