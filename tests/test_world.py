@@ -270,8 +270,7 @@ def _spikes(n_links, spacing, curled=True):
     sc = build_scene(default_config("reference").replace(targets=t), [], 1, "spiky")
     m, d = sc.model, mujoco.MjData(sc.model)
     mujoco.mj_kinematics(m, d)
-    g = np.array([g for b in sc.target_bodies[0]
-                  for g in range(m.body_geomadr[b] + 1, m.body_geomadr[b] + m.body_geomnum[b])])
+    g = sc.spike_geoms  # the one strand's
     # about their mean: the root link (at the origin) is the middle one, which sits elsewhere
     # along the stem at an odd link count
     c, a = d.geom_xpos[g] - d.geom_xpos[g].mean(axis=0), d.geom_xmat[g].reshape(-1, 3, 3)[:, :, 2]
