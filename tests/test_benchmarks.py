@@ -602,3 +602,27 @@ def test_grain_reach_repeats_the_grid_episode_and_counts_touched_strands(capsys)
         cells = [c.split("/") for c in table[2:] if "/" in c]
         assert table[:2] == ["non-spiky", "10"] and sum(int(b) for _, b in cells) == sum(int(r[3]) for r in rows)
         assert sum(int(a) for a, _ in cells) == sum(int(r[10]) for r in rows)
+
+
+def test_pick_variants_start_every_pick_from_the_same_pile(tmp_path, capsys):
+    """A variant with the preset's physics (only its name differs) picks exactly what the preset
+    does on the same pile and seed: the pairing starts both from the same state.  A variant that
+    changes the pile's bodies is refused."""
+    from pick_variants import FIELDS, main
+
+    p = "fast:container.diameter=0.05"
+    same, cg = p + ",solver.iterations=10", p + ",solver.solver='CG',solver.iterations=50"
+    out = tmp_path / "v.csv"
+    rows = main(["--preset", p, "--variants", same, cg, "--nt", "3", "--ng", "3", "--episodes", "0:0", "0:1",
+                 "--out", str(out)])
+    assert [r["variant"] for r in rows] == [p, same, cg] * 2
+    for i in (0, 3):
+        assert rows[i]["healthy"] and rows[i]["contact_time"] > 0
+        for k in ("n_picked", "grains_lifted", "contact_time", "sim_s", "healthy"):
+            assert rows[i + 1][k] == rows[i][k], k
+    text = capsys.readouterr().out
+    assert f"{same}: " in text and "x), " in text
+    with out.open() as f:
+        assert next(iter(f)).strip().split(",") == FIELDS and len(f.readlines()) == 6
+    with pytest.raises(SystemExit, match="targets or the container"):
+        main(["--preset", p, "--variants", p + ",targets.n_links=6", "--nt", "3", "--ng", "3"])
