@@ -11,7 +11,7 @@ from tangle_gym.world import (PRESETS, HealthMonitor, PickParams, World, build_s
 from tangle_gym.world.hard_cases import HARD_CASES, run_hard_case
 from tangle_gym.world.health import HealthReport, PhaseHealth
 from tangle_gym.world.scene import GRAIN, MAGNET, STATIC, TARGET, new_spec
-from tangle_gym.world.protocol import _grain_tops, _run
+from tangle_gym.world.protocol import _SAMPLE_EVERY, _grain_tops, _run, pick
 
 CFG = default_config("fast")
 
@@ -33,6 +33,9 @@ def test_presets_and_bad_config():
         dataclasses.replace(CFG.targets, n_links=1)
     with pytest.raises(ValueError, match="curl_time"):
         dataclasses.replace(CFG.protocol, curl_time=CFG.protocol.pour_time + 0.1)
+    for bad in (dict(drop_still_speed=0.0), dict(drop_still_speed=np.nan), dict(drop_gap=-0.001)):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            dataclasses.replace(CFG.protocol, **bad)
     # the cache key changes with any physical constant
     assert CFG.key("x") != CFG.replace(magnet=dataclasses.replace(CFG.magnet, strength=9.0)).key("x")
 
@@ -683,6 +686,36 @@ def test_pile_generation_vectorised_and_cached(tmp_path):
         w.pile(0, "curly", 6)
     with pytest.raises(ValueError):
         w.pile(0, "spiky", 0)
+
+
+def test_the_drop_ends_once_the_grains_are_still_and_not_before_its_shortest_time():
+    """The drop runs at least ``drop_settle_time`` after the last layer's release and then until
+    no grain moves faster than ``drop_still_speed``: a looser speed ends it sooner, a stricter one
+    later.  ``drop_still_speed`` acts in the pick only: the same pile serves every value."""
+    # a short shortest time (20 ms), so that the grains still move when it is up
+    base = CFG.replace(protocol=dataclasses.replace(CFG.protocol, drop_settle_time=0.02))
+    pile = World(base).pile(0, "non-spiky", 4)
+    params = PickParams(GrainSpec(4), grain_count=6, drop_height=0.05)
+
+    def drop_time(**protocol):
+        cfg = base.replace(protocol=dataclasses.replace(base.protocol, **protocol))
+        if "drop_settle_time" in protocol:  # an older knob, in the pile key too (its pour is the same)
+            p = World(cfg).pile(0, "non-spiky", 4)
+            np.testing.assert_array_equal(p.qpos, pile.qpos)
+        else:  # a pick-only knob: the same pile serves
+            assert cfg.pile_key(4, "non-spiky", 0) == pile.key and (cfg.key() != base.key()) == (cfg != base)
+            p = pile
+        res = pick(cfg, p, params, seed=0)
+        assert res.health.ok, res.health.problems
+        return res.phase_times["drop"]
+
+    loose, still, strict = (drop_time(drop_still_speed=v) for v in (10.0, CFG.protocol.drop_still_speed, 1e-4))
+    assert loose < still < strict
+    # with a loose speed the drop lasts its shortest time, to within the 10 steps between two
+    # checks of the grains' speeds (at most 10 ms)
+    for shortest in (0.02, 0.12):
+        t = loose if shortest == 0.02 else drop_time(drop_still_speed=10.0, drop_settle_time=shortest)
+        assert shortest <= t < shortest + _SAMPLE_EVERY * CFG.solver.timestep, (shortest, t)
 
 
 def test_pick_params_validation():

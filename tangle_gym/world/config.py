@@ -363,7 +363,15 @@ class ProtocolConfig:
     shake_amplitude: float = 0.002   # m, horizontal
     shake_frequency: float = 10.0    # Hz
     settle_time: float = 0.4
-    drop_settle_time: float = 0.25   # after the last grain lands (counted from release)
+    #: the drop's shortest duration after the last layer's release (s); the drop then runs on
+    #: until no grain's velocity component exceeds ``drop_still_speed`` (at most 0.5 s more than the grains'
+    #: fall time and this): on spiky 50/50 piles the grains came to rest after it (session 34)
+    drop_settle_time: float = 0.25
+    #: the speed (m/s) that no grain's velocity component may exceed for the drop to end (still grains)
+    drop_still_speed: float = 0.03
+    #: the gap (m) between the pile's surface and the lowest grain point where the drop places the
+    #: grains; the rest of the drop height is the analytic free fall (or, without it, simulated)
+    drop_gap: float = 0.002
     hold_time: float = 0.2
     #: during the pour the strands relax from their placed arcs into their rest curl over
     #: this time (s) (see ``protocol._curl_ramp``); at most ``pour_time``
@@ -389,10 +397,12 @@ class ProtocolConfig:
         if not isinstance(self.drop_in_layers, (bool, np.bool_)):
             raise ValueError(f"ProtocolConfig.drop_in_layers must be True or False, got {self.drop_in_layers!r}")
         for n in ("pour_time", "shake_time", "settle_time", "drop_settle_time", "hold_time", "max_approach_time",
-                  "curl_time"):
+                  "curl_time", "drop_gap"):
             v = getattr(self, n)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"ProtocolConfig.{n} must be >= 0, got {v!r}")
+        if not (np.isfinite(self.drop_still_speed) and self.drop_still_speed > 0):
+            raise ValueError(f"ProtocolConfig.drop_still_speed must be > 0 m/s, got {self.drop_still_speed!r}")
         if self.curl_time > self.pour_time:
             raise ValueError(f"curl_time ({self.curl_time!r} s) must be at most pour_time ({self.pour_time!r} s): "
                              "the strands relax into their curl during the pour")
@@ -453,7 +463,8 @@ RECORDED_MUJOCO = "4.0.1"
 #: judge its health): :meth:`WorldConfig.settle_key` hashes them at these fixed values, so that
 #: changing them keeps every cached pile and granular row.  (Older pick-only fields, the magnet's
 #: and the drop's, stay in the settle key: pinning them now would retire the caches it keeps.)
-_NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_width"): 0.3}
+_NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_width"): 0.3,
+                  ("protocol", "drop_still_speed"): 0.03, ("protocol", "drop_gap"): 0.002}
 
 #: Fields that act only in scenes with targets: hashed into pile keys (and pick keys), pinned at
 #: these values in the settle key of the granular experiments, whose scenes hold no targets
@@ -474,7 +485,8 @@ _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_it
                 ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0,
                 ("protocol", "drop_in_layers"): False, ("health", "penetration_depth"): "contact",
                 ("targets", "arc_start"): "tangent", ("targets", "spike_spacing"): None,
-                ("targets", "spike_spike_friction"): True}
+                ("targets", "spike_spike_friction"): True, ("protocol", "drop_still_speed"): 0.03,
+                ("protocol", "drop_gap"): 0.002}
 
 
 @dataclass(frozen=True)

@@ -743,7 +743,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     times = {}
 
     # --- drop: analytic free fall, then simulated impact and settling
-    gap = 0.002
+    gap = cfg.protocol.drop_gap
     ext = _grain_extent(scene)
     p = cfg.protocol
     surface = pile.top + cfg.targets.thickness / 2
@@ -766,7 +766,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     gd = scene.grain_dadr[:, None] + np.arange(3)
 
     def grains_still(d):
-        return float(np.abs(d.qvel[gd]).max()) < 0.03
+        return float(np.abs(d.qvel[gd]).max()) < p.drop_still_speed
 
     layered = _LayeredDrop(scene, pos, v0, surface, landed_only=not p.analytic_free_fall) if p.drop_in_layers else None
     column = pos[:, 2].max() - pos[:, 2].min() if layered is None else layered.spacing
