@@ -14,7 +14,8 @@ would differ (the solver, for one, settles the pile), which is what ``bench_worl
 measures.  Here both picks start from the same state, so their outcomes pair episode by episode.
 
 Prints one line per pick (picked, wall s, healthy, problems; the CSV adds the grains lifted, the
-simulated time of full contact and the simulated seconds) and, per variant, the median wall
+simulated time of full contact and the simulated seconds).  The wall time is the pick's alone: every
+config's scene is built before its timer starts and, per variant, the median wall
 time and its ratio to the preset's in the same run.  ``--out`` appends the picks to a CSV.
 """
 from __future__ import annotations
@@ -32,7 +33,7 @@ from bench_world import preset_config  # noqa: E402
 
 from tangle_gym.geometry import GrainSpec  # noqa: E402
 from tangle_gym.world import PickParams, World  # noqa: E402
-from tangle_gym.world.protocol import pick  # noqa: E402
+from tangle_gym.world.protocol import pick, pick_scene  # noqa: E402
 
 FIELDS = ["preset", "variant", "n_targets", "n_grains", "grain_type", "target_type", "pile_seed", "pick_seed",
           "n_picked", "grains_lifted", "contact_time", "sim_s", "pick_wall_s", "healthy", "problems"]
@@ -79,8 +80,9 @@ def main(argv=None) -> list[dict]:
         # gets the same state without the key
         bare = dataclasses.replace(pile, key="")
         for name, cfg in [(args.preset, base), *variants.items()]:
+            scene = pick_scene(cfg, pile, params)  # built outside the timer, for every config alike
             t = time.perf_counter()
-            res = world.pick(pile, params, seed=pick_seed) if cfg is base else pick(cfg, bare, params, seed=pick_seed)
+            res = pick(cfg, pile if cfg is base else bare, params, seed=pick_seed, scene=scene)
             row = dict(preset=args.preset, variant=name, n_targets=args.nt, n_grains=args.ng,
                        grain_type=args.grain_type, target_type=args.target_type, pile_seed=pile_seed,
                        pick_seed=pick_seed, n_picked=res.n_picked, grains_lifted=res.grains_lifted,
