@@ -93,6 +93,8 @@ def test_reward_equals_independently_recomputed_pick():
     assert r == float((lowest > rim + 0.005).sum()) == info["picked"]
     # targets frozen in the container are counted, and none of them is picked
     assert info["left_behind"] == int(res.left_behind.sum()) and not (res.left_behind & res.picked).any()
+    # strands counted by the rim rule but lying on the pile: reported, and a subset of the picked
+    assert info["on_pile"] == res.n_on_pile == int(res.on_pile.sum()) and not (res.on_pile & ~res.picked).any()
     assert term and not trunc
     env.close()
 

@@ -745,6 +745,34 @@ def test_pick_is_deterministic_and_healthy():
     np.testing.assert_array_equal(r1.picked, r1.target_link_pos[..., 2].min(1) > r1.rim_height + 0.005)
 
 
+def test_strands_lying_on_a_pile_above_the_rim_are_not_picked_by_the_clear_rule():
+    """A pile that heaps above the rim has strands whose links are all 5 mm above it before any
+    pick: the ``"rim"`` rule counts them, ``on_pile`` finds them (they touch the strands under
+    them), and ``"clear"`` does not count them.  With the magnet off nothing is lifted, so every
+    strand the rim rule counts is one of them.  In a pile below the rim the two rules agree."""
+    low = CFG.replace(container=dataclasses.replace(CFG.container, diameter=0.05, height=0.003))
+    pile = World(low).pile(0, "spiky", 16)
+    off = PickParams(GrainSpec(4), grain_count=6, drop_height=0.02, magnet_strength=0.0)
+    rim = pick(low, pile, off, seed=0)
+    assert rim.health.ok, rim.health.problems
+    assert rim.n_picked >= 3 and rim.n_on_pile == rim.n_picked  # all lying on the pile, none lifted
+    np.testing.assert_array_equal(rim.on_pile, rim.picked)
+    clear = low.replace(protocol=dataclasses.replace(low.protocol, pick_rule="clear"))
+    assert clear.pile_key(16, "spiky", 0) == pile.key and clear.key() != low.key()  # a pick-only rule
+    r = pick(clear, pile, off, seed=0)
+    assert r.n_picked == 0 and r.n_on_pile == rim.n_on_pile
+    # below the rim (the usual container): the lifted strands hang clear, both rules count them
+    w = World("fast")
+    p8 = w.pile(0, "spiky", 8)
+    params = PickParams(GrainSpec(4), grain_count=30)
+    r_rim = w.pick(p8, params, seed=2)
+    r_clear = pick(CFG.replace(protocol=dataclasses.replace(CFG.protocol, pick_rule="clear")), p8, params, seed=2)
+    assert r_rim.n_picked > 0 and r_rim.n_on_pile == 0
+    np.testing.assert_array_equal(r_clear.picked, r_rim.picked)
+    with pytest.raises(ValueError, match="pick_rule"):
+        dataclasses.replace(CFG.protocol, pick_rule="top")
+
+
 def test_a_pick_is_the_same_from_the_disk_cache_and_after_other_picks(tmp_path):
     """What the resumable grid relies on: a worker that loads a pile from disk, or that picked other
     cells before, picks what a fresh process that built the pile picks."""
@@ -1004,7 +1032,7 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
 
     def other(v):
         if isinstance(v, str):  # the string knobs: HealthConfig.penetration_depth, TargetConfig.arc_start
-            return {"contact": "geometry", "tangent": "chord", "chord": "tangent"}[v]
+            return {"contact": "geometry", "tangent": "chord", "chord": "tangent", "rim": "clear"}[v]
         return 7 if v is None else (not v) if isinstance(v, bool) else 2 * v + 1
 
     # knobs whose neutral (old) value the presets left on purpose (a fix): the old value must

@@ -241,6 +241,7 @@ class PickEnvBase(gym.Env):
             "pile_seed": self._pile.seed,
             "picked_mask": res.picked.copy(),
             "left_behind": int(res.left_behind.sum()),
+            "on_pile": res.n_on_pile,
         }
         self.last_wall_time = time.perf_counter() - t0
         if self.report_wall_time:

@@ -59,7 +59,9 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     health of the pick and the pile; a phase where MuJoCo reset a diverged state is ``stopped`` and the later ones
     ``skipped``, and that pick's counts and reward are of the reset state, not physics), ``pile_seed``, ``picked_mask``, ``left_behind`` (targets
     frozen, each with a link below the rim, once the lifted cluster had left them, see
-    ``ProtocolConfig.freeze_left_behind``; never picked).
+    ``ProtocolConfig.freeze_left_behind``; never picked), ``on_pile`` (targets whose links are all
+    above the rim but that still lie on the pile at the end: counted in ``picked`` by the presets'
+    ``"rim"`` rule, not by ``ProtocolConfig.pick_rule="clear"``; only a pile heaped above the rim has them).
 
     ## Arguments
     ``target_type`` ("non-spiky", "spiky", "mix"), ``n_targets_range``,

@@ -373,6 +373,14 @@ class ProtocolConfig:
     #: grains; the rest of the drop height is the analytic free fall (or, without it, simulated)
     drop_gap: float = 0.002
     hold_time: float = 0.2
+    #: how the count reads the end of the hold.  ``"rim"``: a target is picked when every link
+    #: centre is 5 mm above the rim.  ``"clear"``: and it lies on nothing of the pile (it touches
+    #: neither the floor, the container nor a strand that is not picked; ``protocol.on_pile``).  A
+    #: spiky pile of 150 or 200 strands heaps 30 to 60 mm above the 60 mm rim, and 2 to 4 (150)
+    #: or 17 to 30 (200) of its strands pass ``"rim"`` before any pick (session 34); below the
+    #: rim both rules count alike.  Every preset still counts by ``"rim"`` (the recorded rows);
+    #: ``PickResult.n_on_pile`` reports the difference
+    pick_rule: str = "rim"
     #: during the pour the strands relax from their placed arcs into their rest curl over
     #: this time (s) (see ``protocol._curl_ramp``); at most ``pour_time``
     curl_time: float = 0.4
@@ -401,6 +409,8 @@ class ProtocolConfig:
             v = getattr(self, n)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"ProtocolConfig.{n} must be >= 0, got {v!r}")
+        if self.pick_rule not in ("rim", "clear"):
+            raise ValueError(f"ProtocolConfig.pick_rule must be 'rim' or 'clear', got {self.pick_rule!r}")
         if not (np.isfinite(self.drop_still_speed) and self.drop_still_speed > 0):
             raise ValueError(f"ProtocolConfig.drop_still_speed must be > 0 m/s, got {self.drop_still_speed!r}")
         if self.curl_time > self.pour_time:
@@ -464,7 +474,8 @@ RECORDED_MUJOCO = "4.0.1"
 #: changing them keeps every cached pile and granular row.  (Older pick-only fields, the magnet's
 #: and the drop's, stay in the settle key: pinning them now would retire the caches it keeps.)
 _NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_width"): 0.3,
-                  ("protocol", "drop_still_speed"): 0.03, ("protocol", "drop_gap"): 0.002}
+                  ("protocol", "drop_still_speed"): 0.03, ("protocol", "drop_gap"): 0.002,
+                  ("protocol", "pick_rule"): "rim"}
 
 #: Fields that act only in scenes with targets: hashed into pile keys (and pick keys), pinned at
 #: these values in the settle key of the granular experiments, whose scenes hold no targets
@@ -486,7 +497,7 @@ _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_it
                 ("protocol", "drop_in_layers"): False, ("health", "penetration_depth"): "contact",
                 ("targets", "arc_start"): "tangent", ("targets", "spike_spacing"): None,
                 ("targets", "spike_spike_friction"): True, ("protocol", "drop_still_speed"): 0.03,
-                ("protocol", "drop_gap"): 0.002}
+                ("protocol", "drop_gap"): 0.002, ("protocol", "pick_rule"): "rim"}
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from .config import MAX_MAGNET_STRENGTH, WorldConfig
 from .health import HealthMonitor, HealthReport
 from .scene import TARGET_TYPES, Scene, build_scene, target_root
 
-__all__ = ["Pile", "PickParams", "PickResult", "make_pile", "pick", "picked_targets", "remaining_pile", "place_targets",
+__all__ = ["Pile", "PickParams", "PickResult", "make_pile", "pick", "picked_targets", "on_pile", "remaining_pile", "place_targets",
            "grain_polylines", "pick_scene", "DROP_HEIGHT_RANGE", "ENERGISE_DELAY_RANGE", "DWELL_RANGE",
            "GRAIN_COUNT_RANGE"]
 
@@ -129,6 +129,9 @@ class PickResult:
         contact_time: simulated time of full contact (s from the start of the approach).
         left_behind: (N_t,) bool, targets frozen (left behind, each with a link below the rim)
             during the lift or the hold (``ProtocolConfig.freeze_left_behind``); never picked.
+        on_pile: (N_t,) bool, targets whose links are all above the rim but that still lie on
+            the pile at the end (:func:`on_pile`): counted in ``picked`` by the ``"rim"`` rule
+            (``ProtocolConfig.pick_rule``), not by ``"clear"``.  ``n_on_pile``: their number.
     """
 
     picked: np.ndarray
@@ -148,6 +151,8 @@ class PickResult:
     final_qpos: np.ndarray = None
     final_mocap: np.ndarray = None
     left_behind: np.ndarray = None
+    on_pile: np.ndarray = None
+    n_on_pile: int = 0
 
 
 # ----------------------------------------------------------------------------- placement
@@ -695,6 +700,46 @@ def picked_targets(link_pos: np.ndarray, rim_height: float, clearance: float = _
     return link_pos[..., 2].min(axis=1) > rim_height + clearance
 
 
+def on_pile(scene: Scene, data, candidates: np.ndarray) -> np.ndarray:
+    """Which of the ``candidates`` (the pick rule's targets, all links above the rim) still lie
+    on the pile: a target touching the floor or the container, or a target that is not a
+    candidate, or (repeated until nothing changes) one that does.  A strand lying on a pile that
+    heaps above the rim passes the rim rule without being lifted; this finds it.  Contacts
+    through grains do not count (a strand held by grains that lie on the pile is not found).
+
+    Args:
+        scene, data: the pick's scene and its final state (contacts are computed here).
+        candidates: (N_t,) bool.
+
+    Returns:
+        (N_t,) bool, a subset of ``candidates``.
+    """
+    m = scene.model
+    mujoco.mj_fwdPosition(m, data)  # the contacts of the final state
+    strand = np.full(m.nbody, -1)
+    strand[scene.target_bodies] = np.arange(scene.n_targets)[:, None]
+    static = np.zeros(m.nbody, bool)
+    static[0] = True  # the floor
+    static[np.flatnonzero(m.body_mocapid == scene.container_mocap)] = True
+    g1, g2 = data.contact.geom1[: data.ncon], data.contact.geom2[: data.ncon]
+    b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
+    s1, s2 = strand[b1], strand[b2]
+    free = np.asarray(candidates, bool).copy()
+    grounded = np.zeros(scene.n_targets, bool)
+    grounded[s1[(s1 >= 0) & static[b2]]] = True
+    grounded[s2[(s2 >= 0) & static[b1]]] = True
+    free &= ~grounded
+    pairs = (s1 >= 0) & (s2 >= 0) & (s1 != s2)
+    a, b = s1[pairs], s2[pairs]
+    while True:
+        touch = (free[a] & ~free[b]), (free[b] & ~free[a])
+        drop = np.union1d(a[touch[0]], b[touch[1]])
+        if drop.size == 0:
+            break
+        free[drop] = False
+    return np.asarray(candidates, bool) & ~free
+
+
 def pick_scene(cfg: WorldConfig, pile: Pile, params: PickParams) -> Scene:
     """The (uncached) scene of a pick: the pile's targets, the grains and the magnet."""
     return build_scene(cfg, [params.grain] * params.grain_count, pile.n_targets, pile.target_type, magnet=True)
@@ -902,6 +947,9 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     rim = cfg.container.height
     links = _target_link_pos(scene, data)
     picked = picked_targets(links, rim)
+    lying = on_pile(scene, data, picked)
+    if p.pick_rule == "clear":
+        picked = picked & ~lying
     gpos = data.xpos[scene.grain_body].copy()
     lifted = int(((gpos[:, 2] > rim + _PICK_CLEARANCE) & scene.ferromagnetic).sum())
     n_picked = int(picked.sum())
@@ -912,6 +960,7 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
         target_link_pos=links, grain_pos=gpos, rim_height=rim, contact_time=t_to_contact,
         target_qpos=data.qpos[: scene.n_target_qpos].copy(),
         final_qpos=data.qpos.copy(), final_mocap=data.mocap_pos.copy(),
+        on_pile=lying, n_on_pile=int(lying.sum()),
         left_behind=(freezer.frozen[m.body_treeid[scene.target_bodies[:, 0]]].copy() if freezer is not None
                      else np.zeros(pile.n_targets, bool)),
     )
