@@ -376,8 +376,8 @@ class ProtocolConfig:
     #: how the count reads the end of the hold.  ``"rim"``: a target is picked when every link
     #: centre is 5 mm above the rim.  ``"clear"``: and it lies on nothing of the pile (it touches
     #: neither the floor, the container nor a strand that is not picked; ``protocol.on_pile``).  A
-    #: spiky pile of 150 or 200 strands heaps 30 to 60 mm above the 60 mm rim, and 2 to 4 (150)
-    #: or 17 to 30 (200) of its strands pass ``"rim"`` before any pick (session 34); below the
+    #: spiky pile of 150 or 200 strands heaps 27 to 58 mm above the 60 mm rim, and 0 to 11 (150)
+    #: or 17 to 35 (200) of its strands pass ``"rim"`` before any pick (session 34); below the
     #: rim both rules count alike.  Every preset still counts by ``"rim"`` (the recorded rows);
     #: ``PickResult.n_on_pile`` reports the difference
     pick_rule: str = "rim"
