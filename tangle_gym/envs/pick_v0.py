@@ -60,8 +60,9 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     ``skipped``, and that pick's counts and reward are of the reset state, not physics), ``pile_seed``, ``picked_mask``, ``left_behind`` (targets
     frozen, each with a link below the rim, once the lifted cluster had left them, see
     ``ProtocolConfig.freeze_left_behind``; never picked), ``on_pile`` (targets whose links are all
-    above the rim but that still lie on the pile at the end: counted in ``picked`` by the presets'
-    ``"rim"`` rule, not by ``ProtocolConfig.pick_rule="clear"``; only a pile heaped above the rim has them).
+    above the rim but that still touch the pile at the end, lifted or not: counted in ``picked`` by
+    the presets' ``"rim"`` rule, not by ``ProtocolConfig.pick_rule="clear"``; only a pile heaped
+    above the rim has them).
 
     ## Arguments
     ``target_type`` ("non-spiky", "spiky", "mix"), ``n_targets_range``,

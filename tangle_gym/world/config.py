@@ -374,12 +374,14 @@ class ProtocolConfig:
     drop_gap: float = 0.002
     hold_time: float = 0.2
     #: how the count reads the end of the hold.  ``"rim"``: a target is picked when every link
-    #: centre is 5 mm above the rim.  ``"clear"``: and it lies on nothing of the pile (it touches
-    #: neither the floor, the container nor a strand that is not picked; ``protocol.on_pile``).  A
-    #: spiky pile of 150 or 200 strands heaps 27 to 58 mm above the 60 mm rim, and 0 to 11 (150)
-    #: or 17 to 35 (200) of its strands pass ``"rim"`` before any pick (session 34); below the
-    #: rim both rules count alike.  Every preset still counts by ``"rim"`` (the recorded rows);
-    #: ``PickResult.n_on_pile`` reports the difference
+    #: centre is 5 mm above the rim.  ``"clear"``: and it touches nothing of the pile (neither
+    #: the floor, the container nor a strand that is not picked; ``protocol.on_pile``).  A spiky
+    #: pile of 150 or 200 strands heaps 27 to 58 mm above the 60 mm rim: 0 to 11 (150) or 17 to
+    #: 35 (200) of its strands pass ``"rim"`` before any pick, and a partial nest lifted from it
+    #: can still hang into it at the end of the hold, which ends ``MagnetConfig.lift_height``
+    #: above the rim, not above the heap (session 34).  Below the rim both rules count alike.
+    #: Every preset still counts by ``"rim"`` (the recorded rows); ``PickResult.n_on_pile``
+    #: reports the difference
     pick_rule: str = "rim"
     #: during the pour the strands relax from their placed arcs into their rest curl over
     #: this time (s) (see ``protocol._curl_ramp``); at most ``pour_time``

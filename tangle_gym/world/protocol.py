@@ -129,8 +129,8 @@ class PickResult:
         contact_time: simulated time of full contact (s from the start of the approach).
         left_behind: (N_t,) bool, targets frozen (left behind, each with a link below the rim)
             during the lift or the hold (``ProtocolConfig.freeze_left_behind``); never picked.
-        on_pile: (N_t,) bool, targets whose links are all above the rim but that still lie on
-            the pile at the end (:func:`on_pile`): counted in ``picked`` by the ``"rim"`` rule
+        on_pile: (N_t,) bool, targets whose links are all above the rim but that still touch
+            the pile at the end, lifted or not (:func:`on_pile`): counted in ``picked`` by the ``"rim"`` rule
             (``ProtocolConfig.pick_rule``), not by ``"clear"``.  ``n_on_pile``: their number.
     """
 
@@ -701,11 +701,13 @@ def picked_targets(link_pos: np.ndarray, rim_height: float, clearance: float = _
 
 
 def on_pile(scene: Scene, data, candidates: np.ndarray) -> np.ndarray:
-    """Which of the ``candidates`` (the pick rule's targets, all links above the rim) still lie
-    on the pile: a target touching the floor or the container, or a target that is not a
-    candidate, or (repeated until nothing changes) one that does.  A strand lying on a pile that
-    heaps above the rim passes the rim rule without being lifted; this finds it.  Contacts
-    through grains do not count (a strand held by grains that lie on the pile is not found).
+    """Which of the ``candidates`` (the pick rule's targets, all links above the rim) still touch
+    the pile: a target touching the floor or the container, or a target that is not a
+    candidate, or (repeated until nothing changes) one that does.  On a pile that heaps above
+    the rim these are strands lying on it, never lifted (they pass the rim rule before any
+    pick), and lifted strands that still hang into it at the end of the hold (a partial nest
+    whose bottom rests on the heap).  Contacts through grains do not count (a strand held by
+    grains that lie on the pile is not found).
 
     Args:
         scene, data: the pick's scene and its final state (contacts are computed here).
