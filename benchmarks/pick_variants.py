@@ -14,9 +14,9 @@ would differ (the solver, for one, settles the pile), which is what ``bench_worl
 measures.  Here both picks start from the same state, so their outcomes pair episode by episode.
 
 Prints one line per pick (picked, wall s, healthy, problems; the CSV adds the grains lifted, the
-simulated time of full contact and the simulated seconds).  The wall time is the pick's alone: every
-config's scene is built before its timer starts and, per variant, the median wall
-time and its ratio to the preset's in the same run.  ``--out`` appends the picks to a CSV.
+simulated time of full contact and the simulated seconds) and, per variant, the median wall time
+and its ratio to the preset's in the same run.  The wall time is the pick's alone: every config's
+scene is built before its timer starts.  ``--out`` appends the picks to a CSV.
 """
 from __future__ import annotations
 

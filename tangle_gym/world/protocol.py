@@ -716,6 +716,9 @@ def on_pile(scene: Scene, data, candidates: np.ndarray) -> np.ndarray:
     Returns:
         (N_t,) bool, a subset of ``candidates``.
     """
+    candidates = np.asarray(candidates, bool)
+    if not candidates.any():  # nothing to judge: no contacts needed
+        return candidates.copy()
     m = scene.model
     mujoco.mj_fwdPosition(m, data)  # the contacts of the final state
     strand = np.full(m.nbody, -1)
@@ -726,7 +729,7 @@ def on_pile(scene: Scene, data, candidates: np.ndarray) -> np.ndarray:
     g1, g2 = data.contact.geom1[: data.ncon], data.contact.geom2[: data.ncon]
     b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
     s1, s2 = strand[b1], strand[b2]
-    free = np.asarray(candidates, bool).copy()
+    free = candidates.copy()
     grounded = np.zeros(scene.n_targets, bool)
     grounded[s1[(s1 >= 0) & static[b2]]] = True
     grounded[s2[(s2 >= 0) & static[b1]]] = True
@@ -739,7 +742,7 @@ def on_pile(scene: Scene, data, candidates: np.ndarray) -> np.ndarray:
         if drop.size == 0:
             break
         free[drop] = False
-    return np.asarray(candidates, bool) & ~free
+    return candidates & ~free
 
 
 def pick_scene(cfg: WorldConfig, pile: Pile, params: PickParams) -> Scene:
@@ -790,9 +793,9 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
     times = {}
 
     # --- drop: analytic free fall, then simulated impact and settling
-    gap = cfg.protocol.drop_gap
-    ext = _grain_extent(scene)
     p = cfg.protocol
+    gap = p.drop_gap
+    ext = _grain_extent(scene)
     surface = pile.top + cfg.targets.thickness / 2
     if p.analytic_free_fall:
         pos, quat = _place_grains(scene, rng, surface + gap, ext)
