@@ -749,7 +749,8 @@ def test_strands_lying_on_a_pile_above_the_rim_are_not_picked_by_the_clear_rule(
     """A pile that heaps above the rim has strands whose links are all 5 mm above it before any
     pick: the ``"rim"`` rule counts them, ``on_pile`` finds them (they touch the strands under
     them), and ``"clear"`` does not count them.  With the magnet off nothing is lifted, so every
-    strand the rim rule counts is one of them.  In a pile below the rim the two rules agree."""
+    strand the rim rule counts is one of them.  In the usual container, on a pick whose lifted
+    strands hang clear of the rest, the two rules agree."""
     low = CFG.replace(container=dataclasses.replace(CFG.container, diameter=0.05, height=0.003))
     pile = World(low).pile(0, "spiky", 16)
     off = PickParams(GrainSpec(4), grain_count=6, drop_height=0.02, magnet_strength=0.0)
@@ -761,7 +762,8 @@ def test_strands_lying_on_a_pile_above_the_rim_are_not_picked_by_the_clear_rule(
     assert clear.pile_key(16, "spiky", 0) == pile.key and clear.key() != low.key()  # a pick-only rule
     r = pick(clear, pile, off, seed=0)
     assert r.n_picked == 0 and r.n_on_pile == rim.n_on_pile
-    # below the rim (the usual container): the lifted strands hang clear, both rules count them
+    # the usual container (the pile below the rim): here the lifted strands hang clear, and both
+    # rules count them
     w = World("fast")
     p8 = w.pile(0, "spiky", 8)
     params = PickParams(GrainSpec(4), grain_count=30)

@@ -61,8 +61,8 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     frozen, each with a link below the rim, once the lifted cluster had left them, see
     ``ProtocolConfig.freeze_left_behind``; never picked), ``on_pile`` (targets whose links are all
     above the rim but that still touch the pile at the end, lifted or not: counted in ``picked`` by
-    the presets' ``"rim"`` rule, not by ``ProtocolConfig.pick_rule="clear"``; only a pile heaped
-    above the rim has them).
+    the presets' ``"rim"`` rule, not by ``ProtocolConfig.pick_rule="clear"``: strands lying on a
+    pile heaped above the rim, and lifted ones still touching a strand that reaches back into it).
 
     ## Arguments
     ``target_type`` ("non-spiky", "spiky", "mix"), ``n_targets_range``,

@@ -379,7 +379,9 @@ class ProtocolConfig:
     #: pile of 150 or 200 strands heaps 27 to 58 mm above the 60 mm rim: 0 to 11 (150) or 17 to
     #: 35 (200) of its strands pass ``"rim"`` before any pick, and a partial nest lifted from it
     #: can still hang into it at the end of the hold, which ends ``MagnetConfig.lift_height``
-    #: above the rim, not above the heap (session 34).  Below the rim both rules count alike.
+    #: above the rim, not above the heap (session 34).  Below the rim they differ only where a
+    #: lifted strand still touches one that reaches back into the container (1 of the 2 picked
+    #: in one spiky 50/50 `default` pick).
     #: Every preset still counts by ``"rim"`` (the recorded rows); ``PickResult.n_on_pile``
     #: reports the difference
     pick_rule: str = "rim"
