@@ -58,7 +58,7 @@ from tangle_gym.world.protocol import make_pile, pick
 
 FIELDS = ["kind", "preset", "config_key", "n_targets", "n_grains", "grain_type", "target_type", "pile_seed", "pick_seed",
           "n_picked", "picking_ratio", "grains_lifted", "pick_wall_s", "pile_wall_s", "episode_wall_s", "sim_s",
-          "healthy", "max_penetration_ratio", "problems"]
+          "healthy", "max_penetration_ratio", "problems", "n_on_pile"]
 
 
 def preset_config(name: str) -> WorldConfig:
@@ -105,7 +105,7 @@ def run_episode(kind, world: World, nt, ng, grain_type, target_type, pile_seed, 
                 pile_wall_s=round(pile_wall, 3), episode_wall_s=round(episode, 3), sim_s=round(res.sim_time, 4),
                 healthy=int(res.health.ok and pile.health.ok),
                 max_penetration_ratio=round(max((p.max_penetration_ratio for p in res.health.phases), default=0), 3),
-                problems="; ".join(pile.health.problems + res.health.problems))
+                problems="; ".join(pile.health.problems + res.health.problems), n_on_pile=res.n_on_pile)
 
 
 def _episodes(args, kind, plan):

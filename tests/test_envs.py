@@ -90,11 +90,14 @@ def test_reward_equals_independently_recomputed_pick():
     d.qpos[:] = res.final_qpos
     mujoco.mj_kinematics(sc.model, d)
     lowest = d.xipos[sc.target_bodies][..., 2].min(axis=1)
-    assert r == float((lowest > rim + 0.005).sum()) == info["picked"]
+    # the "clear" rule: those of them that touch nothing of the pile (on_pile: the rest)
+    above = lowest > rim + 0.005
+    assert r == float((above & ~res.on_pile).sum()) == info["picked"]
+    np.testing.assert_array_equal(res.picked, above & ~res.on_pile)
     # targets frozen in the container are counted, and none of them is picked
     assert info["left_behind"] == int(res.left_behind.sum()) and not (res.left_behind & res.picked).any()
-    # strands counted by the rim rule but lying on the pile: reported, and a subset of the picked
-    assert info["on_pile"] == res.n_on_pile == int(res.on_pile.sum()) and not (res.on_pile & ~res.picked).any()
+    # strands above the rim but still on the pile: reported, and never picked
+    assert info["on_pile"] == res.n_on_pile == int(res.on_pile.sum()) and not (res.on_pile & ~above).any()
     assert term and not trunc
     env.close()
 

@@ -741,38 +741,79 @@ def test_pick_is_deterministic_and_healthy():
         assert not p.nan and not p.warnings and not p.escaped and not p.below_floor, h.problems
     assert r1.grains_lifted + r1.grains_lost == 15
     assert r1.grains_lifted > 10  # the magnet holds most grains
-    # the picked set follows the rule from the final positions
-    np.testing.assert_array_equal(r1.picked, r1.target_link_pos[..., 2].min(1) > r1.rim_height + 0.005)
+    # the picked set follows the rule from the final positions: above the rim, off the pile
+    above = r1.target_link_pos[..., 2].min(1) > r1.rim_height + 0.005
+    np.testing.assert_array_equal(r1.picked, above & ~r1.on_pile)
+    assert not (r1.on_pile & ~above).any()
+
+
+def _old_count(cfg):
+    """``cfg`` counted and lifted as every pick until session 35: the ``"rim"`` rule, the lift
+    measured from the rim."""
+    return cfg.replace(protocol=dataclasses.replace(cfg.protocol, pick_rule="rim"),
+                       magnet=dataclasses.replace(cfg.magnet, lift_from="rim"))
 
 
 def test_strands_lying_on_a_pile_above_the_rim_are_not_picked_by_the_clear_rule():
     """A pile that heaps above the rim has strands whose links are all 5 mm above it before any
-    pick: the ``"rim"`` rule counts them, ``on_pile`` finds them (they touch the strands under
-    them), and ``"clear"`` does not count them.  With the magnet off nothing is lifted, so every
-    strand the rim rule counts is one of them.  In the usual container, on a pick whose lifted
-    strands hang clear of the rest, the two rules agree."""
+    pick: the old ``"rim"`` rule counts them, ``on_pile`` finds them (they touch the strands
+    under them), and the presets' ``"clear"`` does not count them.  With the magnet off nothing
+    is lifted, so every strand the rim rule counts is one of them.  In the usual container, on a
+    pick whose lifted strands hang clear of the rest, the two rules agree."""
     low = CFG.replace(container=dataclasses.replace(CFG.container, diameter=0.05, height=0.003))
+    assert low.protocol.pick_rule == "clear" and all(default_config(p).protocol.pick_rule == "clear" for p in PRESETS)
     pile = World(low).pile(0, "spiky", 16)
     off = PickParams(GrainSpec(4), grain_count=6, drop_height=0.02, magnet_strength=0.0)
-    rim = pick(low, pile, off, seed=0)
+    old = _old_count(low)
+    rim = pick(old, pile, off, seed=0)
     assert rim.health.ok, rim.health.problems
     assert rim.n_picked >= 3 and rim.n_on_pile == rim.n_picked  # all lying on the pile, none lifted
     np.testing.assert_array_equal(rim.on_pile, rim.picked)
-    clear = low.replace(protocol=dataclasses.replace(low.protocol, pick_rule="clear"))
-    assert clear.pile_key(16, "spiky", 0) == pile.key and clear.key() != low.key()  # a pick-only rule
-    r = pick(clear, pile, off, seed=0)
+    assert old.pile_key(16, "spiky", 0) == pile.key and old.key() != low.key()  # a pick-only rule
+    r = pick(low.replace(magnet=old.magnet), pile, off, seed=0)  # the same lift, the other rule
     assert r.n_picked == 0 and r.n_on_pile == rim.n_on_pile
+    np.testing.assert_array_equal(r.final_qpos, rim.final_qpos)
     # the usual container (the pile below the rim): here the lifted strands hang clear, and both
     # rules count them
     w = World("fast")
     p8 = w.pile(0, "spiky", 8)
     params = PickParams(GrainSpec(4), grain_count=30)
-    r_rim = w.pick(p8, params, seed=2)
-    r_clear = pick(CFG.replace(protocol=dataclasses.replace(CFG.protocol, pick_rule="clear")), p8, params, seed=2)
-    assert r_rim.n_picked > 0 and r_rim.n_on_pile == 0
+    r_clear = w.pick(p8, params, seed=2)
+    r_rim = pick(_old_count(w.cfg), p8, params, seed=2)
+    assert r_rim.n_picked > 0 and r_rim.n_on_pile == r_clear.n_on_pile == 0
     np.testing.assert_array_equal(r_clear.picked, r_rim.picked)
     with pytest.raises(ValueError, match="pick_rule"):
         dataclasses.replace(CFG.protocol, pick_rule="top")
+
+
+def test_the_lift_ends_above_a_pile_heaped_over_the_rim_and_where_it_did_below_the_rim():
+    """``MagnetConfig.lift_from="pile"`` (every preset): the lift ends ``lift_height`` above the
+    higher of the rim and the settled pile's top.  Over a pile heaped above the rim the magnet
+    ends higher than with ``"rim"``; over a pile below the rim the two picks are the same
+    simulation, bit for bit (so the rows of such piles would not move)."""
+    low = CFG.replace(container=dataclasses.replace(CFG.container, diameter=0.05, height=0.003))
+    pile = World(low).pile(0, "spiky", 16)
+    params = PickParams(GrainSpec(4), grain_count=6, drop_height=0.02)
+    mi = build_scene(low, [params.grain] * 6, 16, "spiky", magnet=True).magnet_mocap
+    assert pile.top > low.container.height + 0.01
+    top = pick(low, pile, params, seed=0)
+    rim = pick(low.replace(magnet=dataclasses.replace(low.magnet, lift_from="rim")), pile, params, seed=0)
+    # (the control sets the height at the start of each step, and the duration is rounded to steps:
+    # the lift ends within two steps' travel of its end, 0.4 m/s x the timestep each)
+    step = low.magnet.lift_speed * low.solver.timestep
+    assert top.final_mocap[mi, 2] == pytest.approx(pile.top + low.magnet.lift_height, abs=2 * step)
+    assert rim.final_mocap[mi, 2] == pytest.approx(low.container.height + low.magnet.lift_height, abs=2 * step)
+    assert top.health.ok and rim.health.ok, (top.health.problems, rim.health.problems)
+    w = World("fast")
+    p8 = w.pile(0, "spiky", 8)
+    assert p8.top < w.cfg.container.height
+    params = PickParams(GrainSpec(4), grain_count=30)
+    a = w.pick(p8, params, seed=2)
+    b = pick(w.cfg.replace(magnet=dataclasses.replace(w.cfg.magnet, lift_from="rim")), p8, params, seed=2)
+    np.testing.assert_array_equal(a.final_qpos, b.final_qpos)
+    np.testing.assert_array_equal(a.picked, b.picked)
+    with pytest.raises(ValueError, match="lift_from"):
+        dataclasses.replace(CFG.magnet, lift_from="top")
 
 
 def test_a_pick_is_the_same_from_the_disk_cache_and_after_other_picks(tmp_path):
@@ -1034,7 +1075,8 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
 
     def other(v):
         if isinstance(v, str):  # the string knobs: HealthConfig.penetration_depth, TargetConfig.arc_start
-            return {"contact": "geometry", "tangent": "chord", "chord": "tangent", "rim": "clear"}[v]
+            return {"contact": "geometry", "tangent": "chord", "chord": "tangent", "rim": "clear", "clear": "rim",
+                    "pile": "rim"}[v]
         return 7 if v is None else (not v) if isinstance(v, bool) else 2 * v + 1
 
     # knobs whose neutral (old) value the presets left on purpose (a fix): the old value must
@@ -1061,7 +1103,7 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
     # the one key of everything), and the pick key of pick physics 0.3.0; a physics bump moves
     # one of them on purpose, and then its pin moves with it
     if (C.SETTLE_PHYSICS, C.PICK_PHYSICS, C.RECORDED_MUJOCO) == ("0.2.0", "0.3.0", "4.0.1"):
-        old = ref.replace(health=dataclasses.replace(ref.health, penetration_depth="contact"))
+        old = _old_count(ref.replace(health=dataclasses.replace(ref.health, penetration_depth="contact")))
         with monkeypatch.context() as mp:  # the keys every row of MuJoCo 4.0.1 carries, still reachable
             mp.setattr(C.mujoco, "__version__", "4.0.1")
             assert old.settle_key() == "349df957feac6f41de30"
@@ -1071,7 +1113,9 @@ def test_config_fields_at_their_neutral_value_leave_the_key_alone(monkeypatch):
             assert old.key() == "555eb23d01368b6445bd"
             # the pinned MuJoCo's (4.1.0, session 18), with the geometric penetration alarm
             mp.setattr(C.mujoco, "__version__", "4.1.0")
-            assert (ref.settle_key(), ref.key()) == ("58db103480b64ddbc886", "3c0f36d1c4596d0d011f")
+            # the count and lift of every pick until session 35 ("rim"): the recorded rows' key
+            assert (ref.settle_key(), _old_count(ref).key()) == ("58db103480b64ddbc886", "3c0f36d1c4596d0d011f")
+            assert ref.key() != _old_count(ref).key()
     with pytest.raises(ValueError, match="arc_start"):
         dataclasses.replace(CFG.targets, arc_start="tangential")
     with pytest.raises(ValueError):

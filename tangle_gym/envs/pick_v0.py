@@ -39,7 +39,8 @@ class TanglePickEnv(PickEnvBase, EzPickle):
 
     ## Rewards
     The number of targets picked (lifted clear of the pile and the container
-    at the end of the hold; see :func:`tangle_gym.world.picked_targets`).
+    at the end of the hold: every link centre 5 mm above the rim, touching nothing of the pile;
+    see :func:`tangle_gym.world.picked_targets` and ``ProtocolConfig.pick_rule``).
 
     ## Starting state
     A settled pile (pour, shake, settle) drawn from ``pile_pool`` seeds per
@@ -60,9 +61,10 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     ``skipped``, and that pick's counts and reward are of the reset state, not physics), ``pile_seed``, ``picked_mask``, ``left_behind`` (targets
     frozen, each with a link below the rim, once the lifted cluster had left them, see
     ``ProtocolConfig.freeze_left_behind``; never picked), ``on_pile`` (targets whose links are all
-    above the rim but that still touch the pile at the end, lifted or not: counted in ``picked`` by
-    the presets' ``"rim"`` rule, not by ``ProtocolConfig.pick_rule="clear"``: strands lying on a
-    pile heaped above the rim, and lifted ones still touching a strand that reaches back into it).
+    above the rim but that still touch the pile at the end, lifted or not: left out of ``picked`` by
+    the presets' ``ProtocolConfig.pick_rule="clear"``, counted by the old ``"rim"`` rule: strands
+    lying on a pile heaped above the rim, and lifted ones still touching a strand that reaches back
+    into it).
 
     ## Arguments
     ``target_type`` ("non-spiky", "spiky", "mix"), ``n_targets_range``,

@@ -43,7 +43,11 @@ from .runner import _check_header, add_report_only, checked_config, collect, rea
 #: config_key: a hash of the preset's physical constants (and the package version), so that a resumed
 #: run never reuses replicas made with other physics
 TASK_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", "seed", "preset", "config_key"]
-RESULT_FIELDS = ["picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s"]
+#: on_pile: the strands left out of ``picked`` because they still touch the pile (every link above
+#: the rim: the old ``"rim"`` rule counted them; ``PickResult.n_on_pile``); added in session 35
+RESULT_FIELDS = ["picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s", "on_pile"]
+#: the columns of the rows written before ``on_pile`` (read by ``--pair-with`` only)
+OLD_RESULT_FIELDS = RESULT_FIELDS[:-1]
 _WORLDS: dict = {}
 
 
@@ -66,7 +70,7 @@ def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset,
     r = w.pick(pile, grid_pick_params(grain_type, n_grains), seed=int(seed))
     return dict(picked=r.n_picked, picking_ratio=round(r.picking_ratio, 5), grains_lifted=r.grains_lifted,
                 healthy=int(r.health.ok and pile.health.ok), problems="; ".join(pile.health.problems + r.health.problems),
-                sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2))
+                sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2), on_pile=r.n_on_pile)
 
 
 def plan(a) -> list[dict]:
@@ -339,7 +343,10 @@ def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
     for path in map(Path, csvs):
         if not path.exists():
             raise SystemExit(f"--pair-with: {path}: no such results file")
-        _check_header(path, TASK_FIELDS + RESULT_FIELDS)
+        try:  # the rows of other physics may be older ones, written before the on_pile column
+            _check_header(path, TASK_FIELDS + OLD_RESULT_FIELDS)
+        except ValueError:
+            _check_header(path, TASK_FIELDS + RESULT_FIELDS)
         others += read_rows(path)
     try:
         res = paired(rows, others, pair_key)

@@ -327,9 +327,17 @@ class MagnetConfig:
     range: float = 0.050
     approach_speed: float = 0.15     # m/s
     lift_speed: float = 0.40         # m/s
-    #: m above the container rim at the end of the lift: a strand hanging by its tip from the
-    #: bottom of a 25 mm grain cluster clears the rim by 15 mm
+    #: m above the container rim, or above the settled pile's top where it heaps higher
+    #: (``lift_from``), at the end of the lift: a strand hanging by its tip from the bottom of a
+    #: 25 mm grain cluster clears it by 15 mm
     lift_height: float = 0.140
+    #: what ``lift_height`` is measured from.  ``"pile"``: the higher of the rim and the settled
+    #: pile's top (its highest link centre, ``Pile.top``); ``"rim"``: the rim (every pick until
+    #: session 35).  They differ only on a pile that heaps above the rim (spiky piles of 150 and
+    #: 200 strands with ``reference``'s spikes top out at 87 to 118 mm over the 60 mm rim): there a
+    #: nest lifted to the rim's height still hung into the heap at the end of the hold (28 of 29
+    #: lifted strands in one type-4 pick, session 34)
+    lift_from: str = "pile"
     press_depth: float = 0.004       # m the face goes below the top grain: "full contact" presses the cluster
     #: m: the approach also stops (and holds its height) as soon as anything under the disk is
     #: pressed into it deeper than this: a kinematic disk would otherwise push into whatever it
@@ -349,6 +357,8 @@ class MagnetConfig:
     def __post_init__(self):
         _check_positive(self, "radius", "thickness", "range", "approach_speed", "lift_speed", "lift_height",
                         "stop_penetration")
+        if self.lift_from not in ("pile", "rim"):
+            raise ValueError(f"MagnetConfig.lift_from must be 'pile' or 'rim', got {self.lift_from!r}")
         if not (np.isfinite(self.strength) and 0 <= self.strength <= MAX_MAGNET_STRENGTH):
             raise ValueError(f"magnet strength must be in [0, {MAX_MAGNET_STRENGTH}] grain weights, got {self.strength!r}")
 
@@ -373,18 +383,17 @@ class ProtocolConfig:
     #: grains; the rest of the drop height is the analytic free fall (or, without it, simulated)
     drop_gap: float = 0.002
     hold_time: float = 0.2
-    #: how the count reads the end of the hold.  ``"rim"``: a target is picked when every link
-    #: centre is 5 mm above the rim.  ``"clear"``: and it touches nothing of the pile (neither
-    #: the floor, the container nor a strand that is not picked; ``protocol.on_pile``).  A spiky
+    #: how the count reads the end of the hold.  ``"clear"``: a target is picked when every link
+    #: centre is 5 mm above the rim and it touches nothing of the pile: neither the floor, the
+    #: container nor a strand that is not picked (``protocol.on_pile``; contacts through grains do
+    #: not count).  ``"rim"``: the first condition alone (every pick until session 35).  A spiky
     #: pile of 150 or 200 strands heaps 27 to 58 mm above the 60 mm rim: 0 to 11 (150) or 17 to
-    #: 35 (200) of its strands pass ``"rim"`` before any pick, and a partial nest lifted from it
-    #: can still hang into it at the end of the hold, which ends ``MagnetConfig.lift_height``
-    #: above the rim, not above the heap (session 34).  Below the rim they differ only where a
-    #: lifted strand still touches one that reaches back into the container (1 of the 2 picked
-    #: in one spiky 50/50 `default` pick).
-    #: Every preset still counts by ``"rim"`` (the recorded rows); ``PickResult.n_on_pile``
-    #: reports the difference
-    pick_rule: str = "rim"
+    #: 35 (200) of its strands pass ``"rim"`` before any pick (session 34), and a nest lifted from
+    #: it can still hang into it (``MagnetConfig.lift_from``).  Below the rim they differ only
+    #: where a lifted strand still touches one that reaches back into the container (1 of the 2
+    #: picked in one spiky 50/50 `default` pick).  ``PickResult.n_on_pile``: the strands
+    #: ``"rim"`` counts and ``"clear"`` does not
+    pick_rule: str = "clear"
     #: during the pour the strands relax from their placed arcs into their rest curl over
     #: this time (s) (see ``protocol._curl_ramp``); at most ``pour_time``
     curl_time: float = 0.4
@@ -479,7 +488,7 @@ RECORDED_MUJOCO = "4.0.1"
 #: and the drop's, stay in the settle key: pinning them now would retire the caches it keeps.)
 _NOT_IN_SETTLE = {("protocol", "drop_in_layers"): False, ("health", "world_half_width"): 0.3,
                   ("protocol", "drop_still_speed"): 0.03, ("protocol", "drop_gap"): 0.002,
-                  ("protocol", "pick_rule"): "rim"}
+                  ("protocol", "pick_rule"): "rim", ("magnet", "lift_from"): "rim"}
 
 #: Fields that act only in scenes with targets: hashed into pile keys (and pick keys), pinned at
 #: these values in the settle key of the granular experiments, whose scenes hold no targets
@@ -494,14 +503,17 @@ _SPIKY_ONLY = {("targets", "spike_spacing"): None, ("targets", "spike_spike_fric
 
 #: Fields added after their configs' results were recorded, with the value that reproduces the
 #: physics from before: at that value a field is left out of :meth:`WorldConfig.key`, so that
-#: caches and result rows of configs that do not use it stay valid (tested)
+#: caches and result rows of configs that do not use it stay valid (tested).  Some are adopted:
+#: every config now uses another value by default (``arc_start``, ``penetration_depth``, and since
+#: session 35 ``pick_rule="clear"`` and ``lift_from="pile"``, which gave every preset new pick
+#: keys); the old value still gives the old keys, so that the recorded rows can be told apart
 _KEY_NEUTRAL = {("protocol", "freeze_left_behind"): False, ("solver", "settle_iterations"): None,
                 ("container", "strand_wall_thickness"): None,
                 ("solver", "impact_iterations"): None, ("solver", "impratio"): 1.0, ("solver", "noslip_iterations"): 0,
                 ("protocol", "drop_in_layers"): False, ("health", "penetration_depth"): "contact",
                 ("targets", "arc_start"): "tangent", ("targets", "spike_spacing"): None,
                 ("targets", "spike_spike_friction"): True, ("protocol", "drop_still_speed"): 0.03,
-                ("protocol", "drop_gap"): 0.002, ("protocol", "pick_rule"): "rim"}
+                ("protocol", "drop_gap"): 0.002, ("protocol", "pick_rule"): "rim", ("magnet", "lift_from"): "rim"}
 
 
 @dataclass(frozen=True)

@@ -114,7 +114,9 @@ class PickResult:
     """Outcome of one pick.
 
     Attributes:
-        picked: (N_t,) bool, targets lifted clear of the pile and container.
+        picked: (N_t,) bool, targets lifted clear of the pile and container: every link centre
+            5 mm above the rim and, by the ``"clear"`` rule of every preset
+            (``ProtocolConfig.pick_rule``), touching nothing of the pile (:func:`on_pile`).
         n_picked: picked.sum().
         picking_ratio: n_picked / N_t.
         grains_lifted: ferromagnetic grains above the rim at the end of the hold.
@@ -130,8 +132,8 @@ class PickResult:
         left_behind: (N_t,) bool, targets frozen (left behind, each with a link below the rim)
             during the lift or the hold (``ProtocolConfig.freeze_left_behind``); never picked.
         on_pile: (N_t,) bool, targets whose links are all above the rim but that still touch
-            the pile at the end, lifted or not (:func:`on_pile`): counted in ``picked`` by the ``"rim"`` rule
-            (``ProtocolConfig.pick_rule``), not by ``"clear"``.  ``n_on_pile``: their number.
+            the pile at the end, lifted or not (:func:`on_pile`): left out of ``picked`` by the
+            ``"clear"`` rule, counted by the old ``"rim"`` rule.  ``n_on_pile``: their number.
     """
 
     picked: np.ndarray
@@ -914,7 +916,10 @@ def pick(cfg: WorldConfig, pile: Pile, params: PickParams, seed: int, scene: Sce
                              control=approach, observer=observer)
     # --- lift
     m.opt.iterations = cfg.solver.iterations
-    z_top = cfg.container.height + mc.lift_height
+    # the lift ends lift_height above the rim, or above the settled pile's top where it heaps
+    # higher (MagnetConfig.lift_from): a nest lifted to the rim's height hung into such a heap
+    base = cfg.container.height if mc.lift_from == "rim" else max(cfg.container.height, pile.top)
+    z_top = base + mc.lift_height
     z0 = float(data.mocap_pos[mi, 2])
     if not state["on"]:  # a dwell shorter than the delay: energise now
         state["on"] = True
