@@ -363,6 +363,18 @@ def test_pairing_grid_rows_with_their_twins_of_other_physics(tmp_path, capsys):
     with pytest.raises(SystemExit, match="--pair-key"):
         pg.report_pairs(new, [path])
     assert pg.report_pairs(new, [path], pair_key="older")["all"][0] == 1
+    # rows written before the on_pile column (every recorded grid CSV) pair too; other columns do not
+    for cols, ok in ((pg.TASK_FIELDS + pg.OLD_RESULT_FIELDS, True), (pg.TASK_FIELDS + ["picked"], False)):
+        legacy = tmp_path / "legacy.csv"
+        with legacy.open("w", newline="") as f:
+            w = csv.DictWriter(f, cols, extrasaction="ignore", restval="0")
+            w.writeheader()
+            w.writerows(old)
+        if ok:
+            assert "on_pile" not in cols and pg.report_pairs(new, [legacy])["all"][0] == 3
+        else:
+            with pytest.raises(ValueError, match="columns"):
+                pg.report_pairs(new, [legacy])
     with pytest.raises(SystemExit):
         pg.main(GRID + ["--out", str(tmp_path / "g"), "--pair-key", "old"])  # --pair-key needs --pair-with
 
