@@ -786,6 +786,36 @@ def test_strands_lying_on_a_pile_above_the_rim_are_not_picked_by_the_clear_rule(
         dataclasses.replace(CFG.protocol, pick_rule="top")
 
 
+def test_on_pile_is_what_the_floor_or_the_container_holds_up_through_strands():
+    """``on_pile`` on constructed states: straight strands stacked on the floor are all on the pile
+    (each rests on the one below), a pair touching each other in mid-air is not (a lifted strand
+    hanging below the rim does not ground the ones it touches), and a strand whose ends touch the
+    container wall is (in a container as wide as a strand is long)."""
+    from scipy.spatial.transform import Rotation
+
+    from tangle_gym.world.protocol import _chain_qpos, on_pile
+
+    def state(diameter, zs):
+        cfg = CFG.replace(container=dataclasses.replace(CFG.container, diameter=diameter))
+        sc = build_scene(cfg, [], len(zs), "non-spiky")
+        d = mujoco.MjData(sc.model)
+        nl, l = cfg.targets.n_links, cfg.targets.link_length
+        start = np.column_stack([np.full(len(zs), -nl * l / 2), np.zeros(len(zs)), zs])
+        d.qpos[: sc.n_target_qpos] = _chain_qpos(sc, [Rotation.identity(len(zs))] * nl,
+                                                  [start + [k * l, 0, 0] for k in range(nl)])
+        return sc, d
+
+    r = CFG.targets.thickness / 2
+    zs = [0.98 * r, 2.9 * r, 4.8 * r, 0.03, 0.03 + 1.9 * r]  # a stack of three on the floor, a pair in the air
+    sc, d = state(0.2, zs)
+    assert on_pile(sc, d, np.ones(5, bool)).tolist() == [True, True, True, False, False]
+    # the pair's lower strand below the rim, so not a candidate: it does not ground its partner
+    assert on_pile(sc, d, np.array([False, True, True, False, True])).tolist() == [False, True, True, False, False]
+    assert not on_pile(sc, d, np.zeros(5, bool)).any()
+    sc, d = state(CFG.targets.length, [0.03, 0.03 + 1.9 * r])  # the lower strand's ends on the wall
+    assert on_pile(sc, d, np.array([False, True])).tolist() == [False, True]
+
+
 def test_the_lift_ends_above_a_pile_heaped_over_the_rim_and_where_it_did_below_the_rim():
     """``MagnetConfig.lift_from="pile"`` (every preset): the lift ends ``lift_height`` above the
     higher of the rim and the settled pile's top.  Over a pile heaped above the rim the magnet

@@ -704,11 +704,12 @@ def picked_targets(link_pos: np.ndarray, rim_height: float, clearance: float = _
 
 def on_pile(scene: Scene, data, candidates: np.ndarray) -> np.ndarray:
     """Which of the ``candidates`` (the pick rule's targets, all links above the rim) still touch
-    the pile: a target touching the floor or the container, or a target that is not a
-    candidate, or (repeated until nothing changes) one that does.  On a pile that heaps above
-    the rim these are strands lying on it, never lifted (they pass the rim rule before any
-    pick), and lifted strands that still hang into it at the end of the hold (a partial nest
-    whose bottom rests on the heap).  Contacts through grains do not count (a strand held by
+    the pile: the targets joined to the floor or the container by a chain of contacts between
+    targets (the pile is what rests on them).  On a pile that heaps above the rim these are
+    strands lying on it, never lifted (they pass the rim rule before any pick), and lifted
+    strands that still hang into it at the end of the hold (a partial nest whose bottom rests
+    on the heap).  A lifted strand that hangs below the rim but touches nothing of the pile does
+    not ground the strands it touches.  Contacts through grains do not count (a strand held by
     grains that lie on the pile is not found).
 
     Args:
@@ -731,20 +732,17 @@ def on_pile(scene: Scene, data, candidates: np.ndarray) -> np.ndarray:
     g1, g2 = data.contact.geom1[: data.ncon], data.contact.geom2[: data.ncon]
     b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
     s1, s2 = strand[b1], strand[b2]
-    free = candidates.copy()
     grounded = np.zeros(scene.n_targets, bool)
     grounded[s1[(s1 >= 0) & static[b2]]] = True
     grounded[s2[(s2 >= 0) & static[b1]]] = True
-    free &= ~grounded
     pairs = (s1 >= 0) & (s2 >= 0) & (s1 != s2)
     a, b = s1[pairs], s2[pairs]
-    while True:
-        touch = (free[a] & ~free[b]), (free[b] & ~free[a])
-        drop = np.union1d(a[touch[0]], b[touch[1]])
-        if drop.size == 0:
+    while True:  # spread the ground along the strand-strand contacts until nothing changes
+        new = np.union1d(b[grounded[a] & ~grounded[b]], a[grounded[b] & ~grounded[a]])
+        if new.size == 0:
             break
-        free[drop] = False
-    return candidates & ~free
+        grounded[new] = True
+    return candidates & grounded
 
 
 def pick_scene(cfg: WorldConfig, pile: Pile, params: PickParams) -> Scene:
