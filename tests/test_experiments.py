@@ -372,6 +372,11 @@ def test_pairing_grid_rows_with_their_twins_of_other_physics(tmp_path, capsys):
             w.writerows(old)
         if ok:
             assert "on_pile" not in cols and pg.report_pairs(new, [legacy])["all"][0] == 3
+            # a report of such a CSV alone: its rows are of other physics, and it says so
+            (tmp_path / "g_old").mkdir()
+            legacy.rename(tmp_path / "g_old" / "picking_grid.csv")
+            with pytest.raises(SystemExit, match="5 rows are of other plans or physics.*older version"):
+                pg.main(GRID + ["--out", str(tmp_path / "g_old"), "--report-only"])
         else:
             with pytest.raises(ValueError, match="columns"):
                 pg.report_pairs(new, [legacy])

@@ -46,7 +46,7 @@ TASK_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", 
 #: on_pile: the strands left out of ``picked`` because they still touch the pile (every link above
 #: the rim: the old ``"rim"`` rule counted them; ``PickResult.n_on_pile``); added in session 35
 RESULT_FIELDS = ["picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s", "on_pile"]
-#: the columns of the rows written before ``on_pile`` (read by ``--pair-with`` only)
+#: the columns of the rows written before ``on_pile`` (read by reports and ``--pair-with``; never appended to)
 OLD_RESULT_FIELDS = RESULT_FIELDS[:-1]
 _WORLDS: dict = {}
 
@@ -343,10 +343,8 @@ def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
     for path in map(Path, csvs):
         if not path.exists():
             raise SystemExit(f"--pair-with: {path}: no such results file")
-        try:  # the rows of other physics may be older ones, written before the on_pile column
-            _check_header(path, TASK_FIELDS + OLD_RESULT_FIELDS)
-        except ValueError:
-            _check_header(path, TASK_FIELDS + RESULT_FIELDS)
+        # the rows of other physics may be older ones, written before the on_pile column
+        _check_header(path, TASK_FIELDS + RESULT_FIELDS, TASK_FIELDS + OLD_RESULT_FIELDS)
         others += read_rows(path)
     try:
         res = paired(rows, others, pair_key)
@@ -455,7 +453,8 @@ def main(argv=None) -> int:
 
     out = Path(a.out)
     rows = collect(a, partial(replica, cache_dir=a.cache_dir), plan(a), out / "picking_grid.csv",
-                   TASK_FIELDS + RESULT_FIELDS, workers=a.workers, label="picking grid", backend=a.backend)
+                   TASK_FIELDS + RESULT_FIELDS, workers=a.workers, label="picking grid", backend=a.backend,
+                   older=TASK_FIELDS + OLD_RESULT_FIELDS)
     print(f"command: python -m tangle_gym.experiments.picking_grid {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"raw results: {sources(a, out / 'picking_grid.csv')} ({len(rows)} episodes, {sum(int(r['healthy']) for r in rows)} "
           f"healthy)")

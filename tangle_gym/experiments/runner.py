@@ -67,18 +67,21 @@ def checked_config(preset: str, config_key=None, settled: bool = False, target_t
     return cfg
 
 
-def _check_header(path: Path, fields) -> None:
+def _check_header(path: Path, fields, older=None) -> None:
+    """Raise unless the CSV at ``path`` (if any) has the columns ``fields`` (or ``older``: those
+    an older version wrote, which a report can read but no run appends to)."""
     if path.exists() and path.stat().st_size:
         with path.open() as f:
             header = next(csv.reader(f), [])
-        if header != list(fields):
+        if header != list(fields) and (older is None or header != list(older)):
             raise ValueError(f"{path} has the columns {header}, this run writes {list(fields)} (an older version "
                              "of tangle-gym, or another experiment?): move it away or give another output folder")
 
 
-def finished_rows(tasks: list[dict], csvs, fields: list[str]) -> tuple[list[dict], int, int]:
+def finished_rows(tasks: list[dict], csvs, fields: list[str], older=None) -> tuple[list[dict], int, int]:
     """The rows of ``tasks`` already in the CSVs ``csvs`` (the first CSV holding a task wins), in
-    task order, without running anything (a report of finished work).
+    task order, without running anything (a report of finished work).  ``older``: the columns of
+    an older version's CSVs, read too (their rows are of other physics by their ``config_key``).
 
     Returns (rows, the number of tasks no CSV holds, the number of CSV rows that belong to no
     task: other factors, or other physics by their ``config_key``).
@@ -88,7 +91,7 @@ def finished_rows(tasks: list[dict], csvs, fields: list[str]) -> tuple[list[dict
     for path in map(Path, csvs):
         if not path.exists():
             raise FileNotFoundError(f"{path}: no such results file")
-        _check_header(path, fields)
+        _check_header(path, fields, older)
         for r in read_rows(path):
             k = _row_key(r, tasks)
             if k in wanted:
@@ -108,8 +111,9 @@ def add_report_only(ap, merge: bool = False) -> None:
                         help="with --report-only: more results CSVs of this experiment to report with it")
 
 
-def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, **run_kw) -> list[dict]:
-    """``run_tasks`` or, with ``--report-only``, the finished rows only (see :func:`finished_rows`);
+def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, older=None, **run_kw) -> list[dict]:
+    """``run_tasks`` or, with ``--report-only``, the finished rows only (see :func:`finished_rows`;
+    ``older``: the columns of an older version's CSVs, which a report reads);
     raises SystemExit with a message when a report finds nothing to report."""
     merge = list(getattr(a, "merge", []) or [])
     if merge and not a.report_only:
@@ -117,12 +121,14 @@ def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, **
     if not a.report_only:
         return run_tasks(fn, tasks, out_csv, fields, label=label, **run_kw)
     csvs = _report_csvs(a, out_csv)
-    rows, missing, foreign = finished_rows(tasks, csvs, fields)
+    rows, missing, foreign = finished_rows(tasks, csvs, fields, older)
     print(f"{label}: report only, {len(rows)} of {len(tasks)} planned replicas found in "
           f"{sources(a, out_csv) or 'no file'}; {missing} not run; {foreign} rows of other plans or physics "
           "left out")
     if not rows:
-        raise SystemExit(f"{label}: nothing to report (no planned replica has been run)")
+        why = (f"; its {foreign} rows are of other plans or physics (their config_key: e.g. rows of an older "
+               "version of tangle-gym, which that version reports)") if foreign else ""
+        raise SystemExit(f"{label}: nothing to report (no planned replica has been run{why})")
     return rows
 
 
