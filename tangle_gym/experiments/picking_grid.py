@@ -7,7 +7,11 @@ Grain type 0..4 x target type (spiky, non-spiky) x N_t in {50, 100, 150, 200} x 
 {50, 100, 150, 200}, ``--replicas`` replicas each (paper: 10, i.e. 1,600 episodes), the
 scripted procedure otherwise (steel grains dropped 0.1 m above the pile, the magnet energised
 on full contact, 0.1 s dwell).  Replica k uses pile seed ``seed + k`` (the same pile for every
-grain type and count, so the comparison is paired) and pick seed ``seed + k``.
+grain type and count, so the comparison is paired) and pick seed ``seed + k``.  A strand is
+picked by the presets' ``"clear"`` rule (``ProtocolConfig.pick_rule``: every link above the rim,
+touching nothing of the pile); the ``on_pile`` column counts the strands above the rim left out
+because they still touch it (session 35; the rows before it, counted by the rim alone, lack the
+column and are reported as other physics).
 
 Episodes spread over local worker processes (``--backend local``) or a Ray cluster
 (``--backend ray``, the ``distributed`` extra; ``$RAY_ADDRESS`` selects the cluster); every
