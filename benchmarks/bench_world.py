@@ -30,6 +30,10 @@ resumes where it stopped; the CSV is the raw data behind docs/performance.md):
       the table again without the unhealthy picks and the picks on piles flagged now: a row's
       ``healthy`` is its pile's and pick's health when the row was written.
 
+  Rows count picks by the presets' rule (``ProtocolConfig.pick_rule``, ``"clear"`` since session
+  35); ``n_on_pile`` is the number of strands above the rim that it leaves out because they still
+  touch the pile.  Rows written before session 35 lack the column and carry the old keys.
+
   Both take ``--report-only``: run nothing and print the table of the planned episodes already
   in ``--out`` (saying how many are missing).
 
