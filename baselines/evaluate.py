@@ -73,14 +73,15 @@ def evaluate(env_id: str, policy, episodes: int, seed: int = 0, env_kwargs=None,
     """Run ``episodes`` episodes (seeds seed, seed+1, ...) and summarise.
 
     Returns a dict with per-episode rows and the mean/std of the return, the
-    picked targets, the picking ratio and the wall time per episode (s).
+    picked targets, the picking ratio and the wall time per episode (s); a row's ``on_pile``: the
+    strands above the rim that the count left out because they still touched the pile (summed over steps).
     """
     env = gym.make(env_id, **(env_kwargs or {}))
     rows = []
     try:
         for k in range(episodes):
             obs, _ = env.reset(seed=seed + k)
-            done, ret, picked, ratio, n = False, 0.0, 0, [], 0
+            done, ret, picked, ratio, n, lying = False, 0.0, 0, [], 0, 0
             t0 = time.perf_counter()
             healthy = True
             while not done:
@@ -88,12 +89,14 @@ def evaluate(env_id: str, policy, episodes: int, seed: int = 0, env_kwargs=None,
                 obs, r, term, trunc, info = env.step(action)
                 ret += r
                 picked += info["picked"]
+                lying += info.get("on_pile", 0)
                 ratio.append(info["picking_ratio"])
                 healthy &= info["health_ok"]
                 n += 1
                 done = term or trunc
             rows.append({"seed": seed + k, "return": ret, "picked": picked, "picking_ratio": float(np.mean(ratio)),
-                         "steps": n, "wall_time": time.perf_counter() - t0, "health_ok": bool(healthy)})
+                         "steps": n, "wall_time": time.perf_counter() - t0, "health_ok": bool(healthy),
+                         "on_pile": lying})
     finally:
         env.close()
     summary = {}
@@ -173,7 +176,7 @@ def main(argv=None):
         if out.suffix == ".csv":
             with out.open("w", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=["policy", "seed", "return", "picked", "picking_ratio", "steps",
-                                                  "wall_time", "health_ok"])
+                                                  "wall_time", "health_ok", "on_pile"])
                 w.writeheader()
                 for name, r in results.items():
                     for row in r["rows"]:

@@ -1,3 +1,4 @@
+import csv
 import json
 import tempfile
 from pathlib import Path
@@ -27,6 +28,8 @@ def test_train_smoke_save_load_and_evaluate(tmp_path):
                          "--episodes", "1", "--env-kwargs", json.dumps(kw), "--out", str(tmp_path / "e.csv")])
     assert set(res) == {str(tmp_path / "model.zip"), "scripted"}
     assert (tmp_path / "e.csv").read_text().count("\n") == 3
+    with (tmp_path / "e.csv").open() as f:  # each episode's strands left out of the count, on the pile
+        assert all(int(r["on_pile"]) >= 0 for r in csv.DictReader(f))
 
 
 def test_train_with_normalized_observations_evaluates_with_the_saved_statistics(tmp_path):
