@@ -384,15 +384,14 @@ class ProtocolConfig:
     drop_gap: float = 0.002
     hold_time: float = 0.2
     #: how the count reads the end of the hold.  ``"clear"``: a target is picked when every link
-    #: centre is 5 mm above the rim and it touches nothing of the pile: neither the floor, the
-    #: container nor a strand that is not picked (``protocol.on_pile``; contacts through grains do
-    #: not count).  ``"rim"``: the first condition alone (every pick until session 35).  A spiky
-    #: pile of 150 or 200 strands heaps 27 to 58 mm above the 60 mm rim: 0 to 11 (150) or 17 to
-    #: 35 (200) of its strands pass ``"rim"`` before any pick (session 34), and a nest lifted from
-    #: it can still hang into it (``MagnetConfig.lift_from``).  Below the rim they differ only
-    #: where a lifted strand still touches one that reaches back into the container (1 of the 2
-    #: picked in one spiky 50/50 `default` pick).  ``PickResult.n_on_pile``: the strands
-    #: ``"rim"`` counts and ``"clear"`` does not
+    #: centre is 5 mm above the rim and it touches nothing of the pile: no chain of contacts
+    #: between strands joins it to the floor or the container (``protocol.on_pile``; contacts
+    #: through grains do not count).  ``"rim"``: the first condition alone (every pick until
+    #: session 35).  A spiky pile of 150 or 200 strands heaps 27 to 58 mm above the 60 mm rim: 0
+    #: to 11 (150) or 17 to 35 (200) of its strands pass ``"rim"`` before any pick (session 34),
+    #: and a nest lifted from it can still hang into it (``MagnetConfig.lift_from``).  Below the
+    #: rim they differ where a lifted strand still touches strands that rest on the pile.
+    #: ``PickResult.n_on_pile``: the strands ``"rim"`` would count and ``"clear"`` does not
     pick_rule: str = "clear"
     #: during the pour the strands relax from their placed arcs into their rest curl over
     #: this time (s) (see ``protocol._curl_ramp``); at most ``pour_time``
