@@ -21,7 +21,6 @@ scene is built before its timer starts.  ``--out`` appends the picks to a CSV.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import statistics
 import sys
@@ -31,6 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
 
+from tangle_gym.experiments.runner import append_rows  # noqa: E402
 from tangle_gym.geometry import GrainSpec  # noqa: E402
 from tangle_gym.world import PickParams, World  # noqa: E402
 from tangle_gym.world.protocol import pick, pick_scene  # noqa: E402
@@ -100,14 +100,7 @@ def main(argv=None) -> list[dict]:
         print(f"  {name}: {s:.2f} ({s / base_s:.2f}x), {healthy}/{len(mine)} healthy, "
               f"picked {', '.join(str(r['n_picked']) for r in mine)}")
     if args.out:
-        out = Path(args.out)
-        new = not out.exists()
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with out.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=FIELDS)
-            if new:
-                w.writeheader()
-            w.writerows(rows)
+        append_rows(args.out, FIELDS, rows)
     return rows
 
 
