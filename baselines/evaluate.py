@@ -89,7 +89,7 @@ def evaluate(env_id: str, policy, episodes: int, seed: int = 0, env_kwargs=None,
                 obs, r, term, trunc, info = env.step(action)
                 ret += r
                 picked += info["picked"]
-                lying += info.get("on_pile", 0)
+                lying += info["on_pile"]
                 ratio.append(info["picking_ratio"])
                 healthy &= info["health_ok"]
                 n += 1

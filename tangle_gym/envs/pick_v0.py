@@ -63,8 +63,8 @@ class TanglePickEnv(PickEnvBase, EzPickle):
     ``ProtocolConfig.freeze_left_behind``; never picked), ``on_pile`` (targets whose links are all
     above the rim but that still touch the pile at the end, lifted or not: left out of ``picked`` by
     the presets' ``ProtocolConfig.pick_rule="clear"``, counted by the old ``"rim"`` rule: strands
-    lying on a pile heaped above the rim, and lifted ones still touching a strand that reaches back
-    into it).
+    lying on a pile heaped above the rim, and lifted ones still touching strands that rest on the
+    pile, see :func:`tangle_gym.world.protocol.on_pile`).
 
     ## Arguments
     ``target_type`` ("non-spiky", "spiky", "mix"), ``n_targets_range``,
