@@ -237,7 +237,7 @@ def _accuracy_table(rows, presets):
           if any(r["preset"] == p for r in rows)}
     wall = {p: statistics.median(float(r["pick_wall_s"]) for r in rows if r["preset"] == p) for p in by}
     print(f"{'preset':>9} {'n':>3} {'mean ratio':>10} {'95% CI':>8} {'diff to ref':>11} {'95% CI':>8} "
-          f"{'pick s (med)':>12} {'healthy':>8}")
+          f"{'pick s (med)':>12} {'healthy':>8} {'left on pile':>12}")
     ref = by.get("reference")
     for p, x in by.items():
         ok = sum(int(r["healthy"]) for r in rows if r["preset"] == p)
@@ -246,7 +246,18 @@ def _accuracy_table(rows, presets):
             dd = f"{d:+.3f} {half:>8.3f}"
         else:
             dd = f"{'':>11} {'':>8}"
-        print(f"{p:>9} {len(x):>3} {x.mean():>10.3f} {mean_ci(x):>8.3f} {dd} {wall[p]:>12.2f} {ok:>5}/{len(x)}")
+        print(f"{p:>9} {len(x):>3} {x.mean():>10.3f} {mean_ci(x):>8.3f} {dd} {wall[p]:>12.2f} {ok:>5}/{len(x)} "
+              f"{_left_on_pile([r for r in rows if r['preset'] == p]):>12}")
+
+
+def _left_on_pile(rows) -> str:
+    """"K/R": of the R strands the rim rule counts (every link 5 mm above the rim: picked plus
+    ``n_on_pile``), the K that the clear count leaves out because they still touch the pile.
+    "n/a" where a row was written before the column (session 35)."""
+    if any(str(r.get("n_on_pile", "")).strip() == "" for r in rows):
+        return "n/a"
+    on = sum(int(r["n_on_pile"]) for r in rows)
+    return f"{on}/{on + sum(int(r['n_picked']) for r in rows)}"
 
 
 def main(argv=None):

@@ -1,4 +1,5 @@
 """The benchmark scripts' own logic (not their timings): preset variants and the Pareto join."""
+import csv
 import dataclasses
 import sys
 from pathlib import Path
@@ -156,6 +157,23 @@ def test_bench_world_report_only_runs_nothing(tmp_path, capsys):
     with pytest.raises(SystemExit, match="nothing to report"):
         main(["speed", "--presets", "fast", "--sizes", "3,2", "--out", str(tmp_path / "none.csv"), "--report-only"])
     assert not (tmp_path / "none.csv").exists()
+
+
+def test_bench_world_accuracy_reports_the_strands_the_clear_count_left_on_the_pile(tmp_path, capsys):
+    """The accuracy table's last column: of the strands the rim rule counts (picked plus
+    ``n_on_pile``), those the clear count left out as still on the pile; "n/a" for rows written
+    before the column."""
+    from bench_world import _left_on_pile, main
+
+    assert _left_on_pile([{"n_picked": "1", "n_on_pile": "2"}, {"n_picked": "3", "n_on_pile": "0"}]) == "2/6"
+    assert _left_on_pile([{"n_picked": "1", "n_on_pile": "2"}, {"n_picked": "3"}]) == "n/a"
+    assert _left_on_pile([{"n_picked": "1", "n_on_pile": ""}]) == "n/a"
+    out = tmp_path / "acc.csv"
+    main(["accuracy", "--presets", "fast", "--nt", "3", "--ng", "2", "--piles", "1", "--episodes", "1",
+          "--out", str(out)])
+    row = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] == ["fast"]][0]
+    (r,) = list(csv.DictReader(out.open()))
+    assert row[-1] == f"{r['n_on_pile']}/{int(r['n_on_pile']) + int(r['n_picked'])}"
 
 
 def test_bench_world_accuracy_judges_the_cached_piles_now(tmp_path, capsys):
