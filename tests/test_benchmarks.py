@@ -636,7 +636,7 @@ def test_pick_variants_start_every_pick_from_the_same_pile(tmp_path, capsys):
     assert [r["variant"] for r in rows] == [p, same, cg] * 2
     for i in (0, 3):
         assert rows[i]["healthy"] and rows[i]["contact_time"] > 0
-        for k in ("n_picked", "grains_lifted", "contact_time", "sim_s", "healthy"):
+        for k in ("n_picked", "n_on_pile", "grains_lifted", "contact_time", "sim_s", "healthy"):
             assert rows[i + 1][k] == rows[i][k], k
     text = capsys.readouterr().out
     assert f"{same}: " in text and "x), " in text
