@@ -16,8 +16,8 @@ measures.  Here both picks start from the same state, so their outcomes pair epi
 Prints one line per pick (picked, the strands above the rim left out as on the pile, wall s,
 healthy, problems; the CSV adds the grains lifted, the simulated time of full contact and the
 simulated seconds) and, per variant, the median wall time and its ratio to the preset's in the
-same run.  The wall time is the pick's alone: every config's
-scene is built before its timer starts.  ``--out`` appends the picks to a CSV.
+same run.  The wall time is the pick's alone: every config's scene is built before its timer
+starts.  ``--out`` appends the picks to a CSV.
 """
 from __future__ import annotations
 
@@ -90,7 +90,8 @@ def main(argv=None) -> list[dict]:
                        contact_time=round(res.contact_time, 6), sim_s=round(res.sim_time, 6), pick_wall_s=round(time.perf_counter() - t, 3),
                        healthy=int(res.health.ok), problems="; ".join(res.health.problems), n_on_pile=res.n_on_pile)
             rows.append(row)
-            print(f"  pile {pile_seed} pick {pick_seed}  {name}: picked {row['n_picked']} (on the pile {row['n_on_pile']}), {row['pick_wall_s']} s, "
+            print(f"  pile {pile_seed} pick {pick_seed}  {name}: picked {row['n_picked']} "
+                  f"(on the pile {row['n_on_pile']}), {row['pick_wall_s']} s, "
                   f"healthy {row['healthy']}" + (f" ({row['problems'][:160]})" if row["problems"] else ""), flush=True)
     base_s = statistics.median(r["pick_wall_s"] for r in rows if r["variant"] == args.preset)
     print("median pick wall s (x the preset's, same run):")
