@@ -233,21 +233,22 @@ def accuracy(args):
 
 
 def _accuracy_table(rows, presets):
-    by = {p: np.array([float(r["picking_ratio"]) for r in rows if r["preset"] == p]) for p in presets
-          if any(r["preset"] == p for r in rows)}
-    wall = {p: statistics.median(float(r["pick_wall_s"]) for r in rows if r["preset"] == p) for p in by}
+    mine = {p: [r for r in rows if r["preset"] == p] for p in presets}
+    mine = {p: m for p, m in mine.items() if m}
+    by = {p: np.array([float(r["picking_ratio"]) for r in m]) for p, m in mine.items()}
+    wall = {p: statistics.median(float(r["pick_wall_s"]) for r in m) for p, m in mine.items()}
     print(f"{'preset':>9} {'n':>3} {'mean ratio':>10} {'95% CI':>8} {'diff to ref':>11} {'95% CI':>8} "
           f"{'pick s (med)':>12} {'healthy':>8} {'left on pile':>12}")
     ref = by.get("reference")
     for p, x in by.items():
-        ok = sum(int(r["healthy"]) for r in rows if r["preset"] == p)
+        ok = sum(int(r["healthy"]) for r in mine[p])
         if ref is not None and p != "reference" and len(ref) > 1 and len(x) > 1:
             d, half = welch_diff(x, ref)
             dd = f"{d:+.3f} {half:>8.3f}"
         else:
             dd = f"{'':>11} {'':>8}"
         print(f"{p:>9} {len(x):>3} {x.mean():>10.3f} {mean_ci(x):>8.3f} {dd} {wall[p]:>12.2f} {ok:>5}/{len(x)} "
-              f"{_left_on_pile([r for r in rows if r['preset'] == p]):>12}")
+              f"{_left_on_pile(mine[p]):>12}")
 
 
 def _left_on_pile(rows) -> str:
