@@ -248,10 +248,10 @@ def _accuracy_table(rows, presets):
         else:
             dd = f"{'':>11} {'':>8}"
         print(f"{p:>9} {len(x):>3} {x.mean():>10.3f} {mean_ci(x):>8.3f} {dd} {wall[p]:>12.2f} {ok:>5}/{len(x)} "
-              f"{_left_on_pile(mine[p]):>12}")
+              f"{left_on_pile(mine[p]):>12}")
 
 
-def _left_on_pile(rows) -> str:
+def left_on_pile(rows) -> str:
     """"K/R": of the R strands the rim rule counts (every link 5 mm above the rim: picked plus
     ``n_on_pile``), the K that the clear count leaves out because they still touch the pile.
     "n/a" where a row was written before the column (session 35)."""

@@ -40,11 +40,14 @@ from pathlib import Path
 
 import numpy as np
 
-from tangle_gym.experiments.fitting import mean_ci, save_figure, welch_diff
-from tangle_gym.experiments.runner import append_rows, read_rows
-from tangle_gym.geometry import GrainSpec
-from tangle_gym.world import PickParams, World, default_config
-from tangle_gym.world.validation import cantilever_sag, settling_energy_gain
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_world import left_on_pile  # noqa: E402
+
+from tangle_gym.experiments.fitting import mean_ci, save_figure, welch_diff  # noqa: E402
+from tangle_gym.experiments.runner import append_rows, read_rows  # noqa: E402
+from tangle_gym.geometry import GrainSpec  # noqa: E402
+from tangle_gym.world import PickParams, World, default_config  # noqa: E402
+from tangle_gym.world.validation import cantilever_sag, settling_energy_gain  # noqa: E402
 
 
 def _settings() -> dict:
@@ -90,7 +93,11 @@ def _settings() -> dict:
 #: rows of the scene, episodes and physics asked for, never those of another ``--nt`` or ``--piles``
 SCENE = ["n_targets", "n_grains", "grain_type", "target_type"]
 FIELDS = ["setting", "config_key"] + SCENE + ["pile_seed", "pick_seed", "n_picked", "picking_ratio", "pick_wall_s",
-                                              "pile_wall_s", "healthy", "max_penetration_ratio", "problems"]
+                                              "pile_wall_s", "healthy", "max_penetration_ratio", "problems",
+                                              "n_on_pile"]
+#: the columns a report needs: rows written before session 37 lack ``n_on_pile`` (the strands above the
+#: rim that the clear count leaves out as still on the pile), and report "n/a" for it
+REQUIRED = FIELDS[:-1]
 #: the deterministic measures depend on the physics and (the energy gain's pile) on N_t and the target type
 DET_FIELDS = ["setting", "config_key", "n_targets", "target_type", "sag_error_nonspiky_m", "sag_error_spiky_m",
               "energy_gain_lift_m", "energy_drift_J"]
@@ -118,7 +125,7 @@ def _current_picks(path, settings, args) -> list[dict]:
     """The pick rows of the current physics, this scene and the planned episodes (pile e % piles, seed e)."""
     keys = {n: c.key(target_type=args.target_type) for n, c in settings.items()}
     scene, plan = _scene(args), {(str(e % args.piles), str(e)) for e in range(args.episodes)}
-    return [r for r in _rows_of(path, FIELDS) if _is_current(r, keys) and all(r[k] == v for k, v in scene.items())
+    return [r for r in _rows_of(path, REQUIRED) if _is_current(r, keys) and all(r[k] == v for k, v in scene.items())
             and (r["pile_seed"], r["pick_seed"]) in plan]
 
 
@@ -208,10 +215,10 @@ def run(args):
                        n_picked=res.n_picked, picking_ratio=res.picking_ratio, pick_wall_s=round(res.wall_time, 3),
                        pile_wall_s=round(pile.wall_time, 3), healthy=int(res.health.ok and pile.health.ok),
                        max_penetration_ratio=round(max(p.max_penetration_ratio for p in res.health.phases), 3),
-                       problems="; ".join(pile.health.problems + res.health.problems))
+                       problems="; ".join(pile.health.problems + res.health.problems), n_on_pile=res.n_on_pile)
             append_rows(out, FIELDS, [row])
-            print(f"  {name}: episode {e} picked {res.n_picked}/{args.nt} in {res.wall_time:.1f} s", file=sys.stderr,
-                  flush=True)
+            print(f"  {name}: episode {e} picked {res.n_picked}/{args.nt} (on the pile {res.n_on_pile}) in "
+                  f"{res.wall_time:.1f} s", file=sys.stderr, flush=True)
     report(args, names)
 
 
@@ -229,7 +236,7 @@ def report(args, names):
     print(f"scene: N_t={args.nt} {args.target_type}, N_g={args.ng} type {args.grain_type}; episode e: pile e % "
           f"{args.piles}, pick seed e")
     hdr = (f"{'setting':>22} {'n':>3} {'pick s':>7} {'x ref':>6} {'ratio':>6} {'+-95%':>6} {'diff':>7} {'+-95%':>6} "
-           f"{'pen':>5} {'sag ns mm':>9} {'sag sp mm':>9} {'E lift m':>9} {'ok':>5}")
+           f"{'pen':>5} {'sag ns mm':>9} {'sag sp mm':>9} {'E lift m':>9} {'ok':>5} {'left on pile':>12}")
     print(hdr)
     if retimed:
         print(f"pick s of the settings marked *: re-timed in {args.retime} "
@@ -257,10 +264,10 @@ def report(args, names):
         el = float(dd.get("energy_gain_lift_m", "nan"))
         label = n + ("*" if n in retimed else "")
         print(f"{label:>22} {len(x):>3} {t:>7.2f} {t_ref / t:>6.1f} {x.mean():>6.3f} {ci:>6.3f} {d:>+7.3f} {dh:>6.3f} "
-              f"{pen:>5.2f} {sag_n:>9.2f} {sag_s:>9.2f} {el:>9.1e} {ok:>2}/{len(x)}")
+              f"{pen:>5.2f} {sag_n:>9.2f} {sag_s:>9.2f} {el:>9.1e} {ok:>2}/{len(x)} {left_on_pile(rs):>12}")
         summary.append(dict(setting=n, n=len(x), pick_s=t, retimed=n in retimed, ratio=x.mean(), ci=ci, diff=d,
                             diff_ci=dh, pen=pen, sag_nonspiky_m=sag_n / 1000, sag_spiky_m=sag_s / 1000,
-                            energy_lift_m=el, healthy=ok))
+                            energy_lift_m=el, healthy=ok, left_on_pile=left_on_pile(rs)))
     Path(args.out).with_suffix(".json").write_text(json.dumps(summary, indent=1))
     if args.plot and summary:
         _plot(summary, args.plot)

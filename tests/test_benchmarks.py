@@ -163,11 +163,11 @@ def test_bench_world_accuracy_reports_the_strands_the_clear_count_left_on_the_pi
     """The accuracy table's last column: of the strands the rim rule counts (picked plus
     ``n_on_pile``), those the clear count left out as still on the pile; "n/a" for rows written
     before the column."""
-    from bench_world import _left_on_pile, main
+    from bench_world import left_on_pile, main
 
-    assert _left_on_pile([{"n_picked": "1", "n_on_pile": "2"}, {"n_picked": "3", "n_on_pile": "0"}]) == "2/6"
-    assert _left_on_pile([{"n_picked": "1", "n_on_pile": "2"}, {"n_picked": "3"}]) == "n/a"
-    assert _left_on_pile([{"n_picked": "1", "n_on_pile": ""}]) == "n/a"
+    assert left_on_pile([{"n_picked": "1", "n_on_pile": "2"}, {"n_picked": "3", "n_on_pile": "0"}]) == "2/6"
+    assert left_on_pile([{"n_picked": "1", "n_on_pile": "2"}, {"n_picked": "3"}]) == "n/a"
+    assert left_on_pile([{"n_picked": "1", "n_on_pile": ""}]) == "n/a"
     out = tmp_path / "acc.csv"
     main(["accuracy", "--presets", "fast", "--nt", "3", "--ng", "2", "--piles", "1", "--episodes", "1",
           "--out", str(out)])
@@ -398,6 +398,12 @@ def test_speed_vs_error_resumes_and_never_reports_rows_of_other_physics(tmp_path
                                                                      ("reference", "0"), ("reference", "1")]
     keys = {n: c.key() for n, c in _settings().items()}
     assert all(r["config_key"] == keys[r["setting"]] for r in rows)
+    # each pick records the strands above the rim that the clear count left out, and the report sums them
+    assert all(r["n_on_pile"].isdigit() for r in rows)
+    ref_left = sum(int(r["n_on_pile"]) for r in rows if r["setting"] == "reference")
+    ref_rim = ref_left + sum(int(r["n_picked"]) for r in rows if r["setting"] == "reference")
+    ref_line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.split()[:1] == ["reference"])
+    assert ref_line.split()[-1] == f"{ref_left}/{ref_rim}"
     drows = list(csv.DictReader(det.open()))
     assert [r["setting"] for r in drows] == ["reference", "preset fast"] and list(drows[0]) == DET_FIELDS
     main(argv)  # resumed: nothing new
@@ -455,6 +461,13 @@ def test_speed_vs_error_retime_takes_the_times_of_one_run_and_checks_its_picks(t
     main(argv)
     plain = {ln.split()[0]: ln.split() for ln in capsys.readouterr().out.splitlines() if ln.strip()}
     assert plain["preset"][4] == "10.0"  # "preset fast": 30 / 3 s
+    assert plain["reference"][-1] == "n/a"  # rows without n_on_pile: the left-out strands are not known
+    # a CSV of the columns before n_on_pile (session 37) is still read by a report
+    old_cols = [f for f in FIELDS if f != "n_on_pile"]
+    text = out.read_text().splitlines()
+    out.write_text("\n".join([",".join(old_cols)] + [ln.rsplit(",", 1)[0] for ln in text[1:]]) + "\n")
+    main(argv)
+    assert {ln.split()[0]: ln.split() for ln in capsys.readouterr().out.splitlines() if ln.strip()} == plain
     write(again, [("reference", 0, 0, 8.0), ("reference", 1, 1, 8.0), ("preset fast", 0, 0, 2.0)])
     main(argv + ["--retime", str(again)])
     lines = {ln.split()[0]: ln.split() for ln in capsys.readouterr().out.splitlines() if ln.strip()}
