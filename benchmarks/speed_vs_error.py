@@ -155,11 +155,14 @@ def _retimed(args, settings, rows) -> dict:
     return out
 
 
-def _pareto(points):
-    """Indices of the points not beaten in both time and error (lower is better)."""
+def _pareto(points, tol: float = 1e-9):
+    """Indices of the points not beaten in both time and error (lower is better).  Values within
+    ``tol`` of each other are a tie: mean ratios of the same number of strands differ by float
+    rounding only (0.080 - 0.075 and 0.070 - 0.075 are 0.005 and 0.00499999...), and a faster point
+    with the same error beats a slower one."""
     keep = []
     for i, (t, e) in enumerate(points):
-        if not any((t2 <= t and e2 <= e) and (t2 < t or e2 < e) for t2, e2 in points):
+        if not any(t2 <= t + tol and e2 <= e + tol and (t2 < t - tol or e2 < e - tol) for t2, e2 in points):
             keep.append(i)
     return keep
 

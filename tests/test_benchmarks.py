@@ -381,6 +381,18 @@ def test_step_profile_times_saved_states_of_the_same_scene_only(tmp_path, capsys
         main(["--preset", "fast", "--nt", "3", "--ng", "5", "--steps", "2", "--load-states", str(states)])
 
 
+def test_speed_vs_error_front_treats_errors_equal_but_for_rounding_as_a_tie():
+    """A slower setting whose |ratio error| equals a faster one's but for float rounding is not on
+    the front (session 37: 28 and 32 strands of 400 against reference's 30 put a 10 s setting on it)."""
+    from speed_vs_error import _pareto
+
+    ref, fast, slow = 30 / 400, 32 / 400, 28 / 400
+    assert abs(slow - ref) < abs(fast - ref)  # the rounding the front must not read
+    pts = [(15.0, 0.0), (3.0, abs(fast - ref)), (10.0, abs(slow - ref)), (2.0, 0.0125), (12.0, 0.2)]
+    assert _pareto(pts) == [0, 1, 3]
+    assert _pareto([(1.0, 0.1), (1.0, 0.1)]) == [0, 1]  # equal points both stay
+
+
 def test_speed_vs_error_resumes_and_never_reports_rows_of_other_physics(tmp_path, capsys):
     """Picks and deterministic rows carry their physics' key: a resumed run skips what is current,
     re-measures what is not, and reports only current rows; a CSV without keys is refused."""
