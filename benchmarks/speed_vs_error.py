@@ -13,6 +13,8 @@ themselves) it measures:
 * the mean picking ratio over the same episodes as `reference` (episode e: pile seed
   e % piles, pick seed e) with a 95 % confidence interval, and its difference to
   `reference` with a 95 % interval (Welch);
+* the strands above the rim that the clear count leaves out as still on the pile (each row's
+  ``n_on_pile``; the table's "left on pile" is K of the R strands the rim rule would count);
 * deterministic measures: the largest contact penetration (as a fraction of the two
   geoms' half-thicknesses, 1 = centre lines meet), the energy gained by a settled pile
   left alone (as the equivalent lift of the pile, m), and the sag error of a clamped
