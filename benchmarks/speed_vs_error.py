@@ -268,11 +268,12 @@ def report(args, names):
         sag_s = float(dd.get("sag_error_spiky_m", "nan")) * 1000
         el = float(dd.get("energy_gain_lift_m", "nan"))
         label = n + ("*" if n in retimed else "")
+        left = left_on_pile(rs)
         print(f"{label:>22} {len(x):>3} {t:>7.2f} {t_ref / t:>6.1f} {x.mean():>6.3f} {ci:>6.3f} {d:>+7.3f} {dh:>6.3f} "
-              f"{pen:>5.2f} {sag_n:>9.2f} {sag_s:>9.2f} {el:>9.1e} {ok:>2}/{len(x)} {left_on_pile(rs):>12}")
+              f"{pen:>5.2f} {sag_n:>9.2f} {sag_s:>9.2f} {el:>9.1e} {ok:>2}/{len(x)} {left:>12}")
         summary.append(dict(setting=n, n=len(x), pick_s=t, retimed=n in retimed, ratio=x.mean(), ci=ci, diff=d,
                             diff_ci=dh, pen=pen, sag_nonspiky_m=sag_n / 1000, sag_spiky_m=sag_s / 1000,
-                            energy_lift_m=el, healthy=ok, left_on_pile=left_on_pile(rs)))
+                            energy_lift_m=el, healthy=ok, left_on_pile=left))
     Path(args.out).with_suffix(".json").write_text(json.dumps(summary, indent=1))
     if args.plot and summary:
         _plot(summary, args.plot)
