@@ -708,8 +708,9 @@ def test_the_drop_ends_once_the_grains_are_still_and_not_before_its_shortest_tim
         res = pick(cfg, p, params, seed=0)
         # the drop's time is what is measured: its phase must be healthy and nothing stopped.  The
         # later phases are judged too, but not here: on an AVX-512 EPYC (session 38) this 6-grain
-        # pick's approach reads 0.99 of the penetration alarm (a stem under a grain box) with a
-        # 120 ms drop, where session 37's run of the same code read less; the report flags it
+        # pick's approach passes the penetration alarm (a ratio just over its 0.99: a stem under a
+        # grain box) with a 120 ms drop, where session 37's run of the same code stayed under it;
+        # the report flags it, as it should
         drop = next(ph for ph in res.health.phases if ph.phase == "drop")
         assert drop.ok and not res.health.stopped, res.health.problems
         return res.phase_times["drop"]
