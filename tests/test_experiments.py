@@ -291,6 +291,10 @@ def test_picking_grid_judges_its_piles_again_from_the_cache(tmp_path, capsys, mo
     assert f"flagged: spiky, N_t = 6, seed 1: 2 rows, {sum(int(r['healthy']) for r in on_1)} of them" in text
     kept = [r for r in rows if r["seed"] == "0" and int(r["healthy"])]
     assert f"trends over the {len(kept)} healthy rows on piles healthy now (of 4):" in text
+    # each row names the pile it was picked from: the cached pile of its seed (types 0 and 4 share it)
+    for r in rows:
+        assert r["pile_sha"] == World("fast", cache_dir=cache).cached_pile(int(r["seed"]), "spiky", 6).fingerprint
+    assert len({r["pile_sha"] for r in rows}) == 2
     assert picking_grid.judge_piles(rows, "fast", tmp_path / "empty") == (set(), {("spiky", 6, 0), ("spiky", 6, 1)})
 
 
@@ -383,6 +387,65 @@ def test_pairing_grid_rows_with_their_twins_of_other_physics(tmp_path, capsys):
     with pytest.raises(SystemExit):
         pg.main(GRID + ["--out", str(tmp_path / "g"), "--pair-key", "old"])  # --pair-key needs --pair-with
 
+
+#: the grid's columns from session 35 (on_pile) to session 40 (pile_sha), spelled out
+S35_COLUMNS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", "seed", "preset", "config_key",
+               "picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s", "on_pile"]
+
+
+def test_pairing_leaves_out_twins_on_two_piles_poured_from_one_seed(tmp_path, capsys):
+    """Two rows of one task are one pile's only when their ``pile_sha`` agree: twins on two piles
+    (the seed poured again elsewhere) are counted and left out of the paired differences; twins
+    without a ``pile_sha`` (written before session 40) are kept and counted as not known."""
+    from tangle_gym.experiments import picking_grid as pg
+
+    def row(key, ratio, replica, sha):
+        r = dict(grain_type="4", target_type="spiky", n_targets="50", n_grains="50", replica=str(replica),
+                 seed=str(replica), preset="default", config_key=key, picking_ratio=str(ratio))
+        return r if sha is None else {**r, "pile_sha": sha}
+
+    new = [row("new", 0.5, 0, "aa"), row("new", 0.4, 1, "bb"), row("new", 0.3, 2, "cc")]
+    old = [row("old", 0.2, 0, "aa"), row("old", 0.0, 1, "b2"), row("old", 0.1, 2, None)]
+    assert [pg.same_pile(r, t) for r, t in pg.twins(new, old)] == [True, False, None]
+    assert pg.pile_counts(new, old) == {"same": 1, "other": 1, "unknown": 1}
+    n, m, _, _ = pg.paired(new, old)["all"]
+    assert n == 2 and m == pytest.approx((0.3 + 0.2) / 2)  # replica 1 (on two piles) left out
+    assert pg.paired(new[1:2], old) == {}
+    # from the command line: the twins in a CSV written before pile_sha, paired by seed and said so
+    path = tmp_path / "s39.csv"
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, S35_COLUMNS, extrasaction="ignore", restval="0")
+        w.writeheader()
+        w.writerows(old)
+    assert pg.report_pairs(new, [path])["all"][0] == 3
+    assert "0 pairs on one pile, 0 on two piles poured from one seed (left out), 3 not known" in capsys.readouterr().out
+    assert pg.report_pairs(new[1:2], [tmp_path / "s39.csv"])["all"][0] == 1
+    with path.open("w", newline="") as f:  # and with it: only replica 1's twin, on two piles
+        w = csv.DictWriter(f, pg.TASK_FIELDS + pg.RESULT_FIELDS, extrasaction="ignore", restval="0")
+        w.writeheader()
+        w.writerows(old[1:2])
+    assert pg.report_pairs(new, [path]) == {}
+    assert "no row has a twin of other physics on its pile" in capsys.readouterr().out
+
+
+def test_a_grid_csv_written_before_pile_sha_is_reported_and_never_appended_to(tmp_path, capsys):
+    """The rows of sessions 35 to 40 (no ``pile_sha``) are this physics' rows: ``--report-only``
+    reports them; a run refuses to append rows of other columns to them."""
+    from tangle_gym.experiments import picking_grid as pg
+
+    out = tmp_path / "grid"
+    assert pg.main(GRID[:-1] + ["--out", str(out)]) == 0  # N_g = 5: 2 episodes
+    path = out / "picking_grid.csv"
+    rows = list(csv.DictReader(path.open()))
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, S35_COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    capsys.readouterr()
+    assert pg.main(GRID[:-1] + ["--out", str(out), "--report-only"]) == 0
+    assert "2 of 2 planned replicas found" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="has the columns"):
+        pg.main(GRID + ["--out", str(out)])  # N_g = 10 would be appended
 
 
 def test_picking_grid_on_a_local_ray_instance_matches_local(tmp_path):

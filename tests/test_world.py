@@ -673,6 +673,12 @@ def test_pile_generation_vectorised_and_cached(tmp_path):
     p2 = w2.pile(0, "non-spiky", 6)
     assert w2.pile_misses == 0
     np.testing.assert_array_equal(p2.qpos, p1.qpos)
+    # the fingerprint is the settled state's, bit for bit: the disk copy's is the pile's, and one
+    # ulp anywhere in the state changes it
+    assert p2.fingerprint == p1.fingerprint and len(p1.fingerprint) == 16
+    nudged = p1.qpos.copy()
+    nudged[-1] = np.nextafter(nudged[-1], np.inf)
+    assert dataclasses.replace(p1, qpos=nudged).fingerprint != p1.fingerprint
     # the pile's own health report comes back from disk, phase by phase (not a summary)
     assert [ph.to_dict() for ph in p2.health.phases] == [ph.to_dict() for ph in p1.health.phases]
     bad = dataclasses.replace(p1, key="unhealthy", health=HealthReport(
@@ -681,7 +687,9 @@ def test_pile_generation_vectorised_and_cached(tmp_path):
     assert World("fast", cache_dir=tmp_path)._load("unhealthy").health.problems == bad.health.problems
     # a different seed gives a different pile; the same seed, uncached, the same one
     assert not np.allclose(w.pile(1, "non-spiky", 6).qpos, p1.qpos)
+    assert w.pile(1, "non-spiky", 6).fingerprint != p1.fingerprint
     np.testing.assert_array_equal(make_pile(CFG, 6, "non-spiky", 0).qpos, p1.qpos)
+    assert make_pile(CFG, 6, "non-spiky", 0).fingerprint == p1.fingerprint
     with pytest.raises(ValueError):
         w.pile(0, "curly", 6)
     with pytest.raises(ValueError):

@@ -11,7 +11,9 @@ grain type and count, so the comparison is paired) and pick seed ``seed + k``.  
 picked by the presets' ``"clear"`` rule (``ProtocolConfig.pick_rule``: every link above the rim,
 touching nothing of the pile); the ``on_pile`` column counts the strands above the rim left out
 because they still touch it (session 35; the rows before it, counted by the rim alone, lack the
-column and are reported as other physics).
+column and are reported as other physics).  The ``pile_sha`` column (session 40) is the settled
+pile's fingerprint: the same seed poured on another machine may settle otherwise (session 35), and
+``--pair-with`` leaves out the pairs it shows to be on two piles.
 
 Episodes spread over local worker processes (``--backend local``) or a Ray cluster
 (``--backend ray``, the ``distributed`` extra; ``$RAY_ADDRESS`` selects the cluster); every
@@ -49,9 +51,14 @@ from .runner import _check_header, add_report_only, checked_config, collect, rea
 TASK_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", "seed", "preset", "config_key"]
 #: on_pile: the strands left out of ``picked`` because they still touch the pile (every link above
 #: the rim: the old ``"rim"`` rule counted them; ``PickResult.n_on_pile``); added in session 35
-RESULT_FIELDS = ["picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s", "on_pile"]
-#: the columns of the rows written before ``on_pile`` (read by reports and ``--pair-with``; never appended to)
-OLD_RESULT_FIELDS = RESULT_FIELDS[:-1]
+#: pile_sha: the settled pile's ``Pile.fingerprint`` (a hash of its state), so that rows of two runs
+#: can be told to be on the same pile or on look-alikes poured again elsewhere (session 40)
+RESULT_FIELDS = ["picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s", "on_pile",
+                 "pile_sha"]
+#: the columns of the rows written before ``on_pile`` (every grid CSV before session 35) and before
+#: ``pile_sha`` (sessions 35 to 40): read by reports and ``--pair-with``, never appended to
+OLD_RESULT_FIELDS = RESULT_FIELDS[:-2]
+OLDER_COLUMNS = [TASK_FIELDS + OLD_RESULT_FIELDS, TASK_FIELDS + RESULT_FIELDS[:-1]]
 _WORLDS: dict = {}
 
 
@@ -74,7 +81,8 @@ def replica(grain_type, target_type, n_targets, n_grains, replica, seed, preset,
     r = w.pick(pile, grid_pick_params(grain_type, n_grains), seed=int(seed))
     return dict(picked=r.n_picked, picking_ratio=round(r.picking_ratio, 5), grains_lifted=r.grains_lifted,
                 healthy=int(r.health.ok and pile.health.ok), problems="; ".join(pile.health.problems + r.health.problems),
-                sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2), on_pile=r.n_on_pile)
+                sim_s=round(r.sim_time, 3), wall_s=round(r.wall_time, 2), on_pile=r.n_on_pile,
+                pile_sha=pile.fingerprint)
 
 
 def plan(a) -> list[dict]:
@@ -302,32 +310,49 @@ PAIR_FIELDS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", 
 PAIR_FLIP = 0.2
 
 
+def twins(rows, others, pair_key: str | None = None) -> list[tuple[dict, dict]]:
+    """Each row of ``rows`` with its twin in ``others``, as ``(row, twin)``: the same
+    :data:`PAIR_FIELDS`, another ``config_key`` (the same pile seed and pick seed under other
+    physics).  ``pair_key`` keeps only the twins of that ``config_key``; without it a row with twins
+    of two or more other keys is an error (ambiguous).  Rows without a twin are left out."""
+    def task(r):
+        return tuple(str(r[k]) for k in PAIR_FIELDS)
+
+    found: dict = {}
+    for o in others:
+        if pair_key is not None and o["config_key"] != pair_key:
+            continue
+        found.setdefault(task(o), {})[o["config_key"]] = o
+    out = []
+    for r in rows:
+        t = {k: v for k, v in found.get(task(r), {}).items() if k != r["config_key"]}
+        if len(t) > 1:
+            raise ValueError(f"row {task(r)} has twins of {len(t)} other physics ({', '.join(sorted(t))}): "
+                             "choose one with --pair-key")
+        if t:
+            out.append((r, next(iter(t.values()))))
+    return out
+
+
+def same_pile(row: dict, twin: dict) -> bool | None:
+    """Whether two rows were picked from one settled pile, by their ``pile_sha``: None when either
+    lacks it (rows written before session 40 do: then only the seeds are known to match)."""
+    a, b = str(row.get("pile_sha") or ""), str(twin.get("pile_sha") or "")
+    return None if not a or not b else a == b
+
+
 def paired(rows, others, pair_key: str | None = None) -> dict:
     """Paired differences of the picking ratio: each row of ``rows`` minus its twin in ``others``
-    (the same :data:`PAIR_FIELDS`, another ``config_key``: the same pile and pick seed under other
-    physics).  ``pair_key`` keeps only the twins of that ``config_key``; without it a row with twins
-    of two or more other keys is an error (ambiguous).
+    (:func:`twins`).  A pair whose ``pile_sha`` shows two different piles (:func:`same_pile`: the
+    same seed poured again, e.g. on another machine) compares no pile with itself and is left out
+    (:func:`pile_counts` counts them); pairs without a ``pile_sha`` are kept, paired by seed.
 
     Returns {group: (n pairs, mean difference, 95 % half-width (t), pairs moved by more than
     :data:`PAIR_FLIP`)} for "all", each target type and each (N_t, N_g) cell present (groups
     without pairs are left out).
     """
-    def task(r):
-        return tuple(str(r[k]) for k in PAIR_FIELDS)
-
-    twins: dict = {}
-    for o in others:
-        if pair_key is not None and o["config_key"] != pair_key:
-            continue
-        twins.setdefault(task(o), {})[o["config_key"]] = float(o["picking_ratio"])
-    pairs = []
-    for r in rows:
-        t = {k: v for k, v in twins.get(task(r), {}).items() if k != r["config_key"]}
-        if len(t) > 1:
-            raise ValueError(f"row {task(r)} has twins of {len(t)} other physics ({', '.join(sorted(t))}): "
-                             "choose one with --pair-key")
-        if t:
-            pairs.append((r, float(r["picking_ratio"]) - next(iter(t.values()))))
+    pairs = [(r, float(r["picking_ratio"]) - float(t["picking_ratio"]))
+             for r, t in twins(rows, others, pair_key) if same_pile(r, t) is not False]
     groups = {"all": pairs}
     for tt in sorted({r["target_type"] for r, _ in pairs}):
         groups[tt] = [p for p in pairs if p[0]["target_type"] == tt]
@@ -341,25 +366,39 @@ def paired(rows, others, pair_key: str | None = None) -> dict:
     return out
 
 
+def pile_counts(rows, others, pair_key: str | None = None) -> dict:
+    """How many of the :func:`twins` are on one pile (``"same"``), on two (``"other"``, left out of
+    :func:`paired`) or not known (``"unknown"``: a row without ``pile_sha``), by :func:`same_pile`."""
+    verdicts = [same_pile(r, t) for r, t in twins(rows, others, pair_key)]
+    return {"same": verdicts.count(True), "other": verdicts.count(False), "unknown": verdicts.count(None)}
+
+
 def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
     """Print :func:`paired` against the rows of ``csvs``; return its result."""
     others = []
     for path in map(Path, csvs):
         if not path.exists():
             raise SystemExit(f"--pair-with: {path}: no such results file")
-        # the rows of other physics may be older ones, written before the on_pile column
-        _check_header(path, TASK_FIELDS + RESULT_FIELDS, TASK_FIELDS + OLD_RESULT_FIELDS)
+        # the rows of other physics may be older ones, written before the on_pile or pile_sha column
+        _check_header(path, TASK_FIELDS + RESULT_FIELDS, OLDER_COLUMNS)
         others += read_rows(path)
     try:
         res = paired(rows, others, pair_key)
+        piles = pile_counts(rows, others, pair_key)
     except ValueError as e:  # twins of several physics: say so on the command line, no traceback
         raise SystemExit(f"--pair-with: {e}") from None
+    where = ", ".join(map(str, csvs))
+    piles_line = (f"  piles (by pile_sha): {piles['same']} pairs on one pile, {piles['other']} on two piles poured "
+                  f"from one seed (left out), {piles['unknown']} not known (a row without pile_sha: paired by seed)")
     if not res:
-        print(f"\npaired: no row has a twin of other physics in {', '.join(map(str, csvs))}")
+        print(f"\npaired: no row has a twin of other physics on its pile in {where}")
+        if piles["other"]:
+            print(piles_line)
         return res
     keys = sorted({o["config_key"] for o in others} - {r["config_key"] for r in rows})
     print(f"\npaired with the same tasks of other physics ({', '.join(keys if pair_key is None else [pair_key])}"
-          f" in {', '.join(map(str, csvs))}): these rows minus their twins, mean +- 95 % interval")
+          f" in {where}): these rows minus their twins, mean +- 95 % interval")
+    print(piles_line)
     for name, (n, m, h, flips) in res.items():
         print(f"  {name}: {m:+.3f} +- {h:.3f} ({n} pairs; {flips} moved by more than {PAIR_FLIP})")
     return res
@@ -458,7 +497,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     rows = collect(a, partial(replica, cache_dir=a.cache_dir), plan(a), out / "picking_grid.csv",
                    TASK_FIELDS + RESULT_FIELDS, workers=a.workers, label="picking grid", backend=a.backend,
-                   older=TASK_FIELDS + OLD_RESULT_FIELDS)
+                   older=OLDER_COLUMNS)
     print(f"command: python -m tangle_gym.experiments.picking_grid {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"raw results: {sources(a, out / 'picking_grid.csv')} ({len(rows)} episodes, {sum(int(r['healthy']) for r in rows)} "
           f"healthy)")

@@ -67,21 +67,22 @@ def checked_config(preset: str, config_key=None, settled: bool = False, target_t
     return cfg
 
 
-def _check_header(path: Path, fields, older=None) -> None:
-    """Raise unless the CSV at ``path`` (if any) has the columns ``fields`` (or ``older``: those
-    an older version wrote, which a report can read but no run appends to)."""
+def _check_header(path: Path, fields, older=()) -> None:
+    """Raise unless the CSV at ``path`` (if any) has the columns ``fields`` (or one of ``older``, a
+    list of column lists: those older versions wrote, which a report can read but no run appends to)."""
     if path.exists() and path.stat().st_size:
         with path.open() as f:
             header = next(csv.reader(f), [])
-        if header != list(fields) and (older is None or header != list(older)):
+        if header != list(fields) and all(header != list(o) for o in older or ()):
             raise ValueError(f"{path} has the columns {header}, this run writes {list(fields)} (an older version "
                              "of tangle-gym, or another experiment?): move it away or give another output folder")
 
 
-def finished_rows(tasks: list[dict], csvs, fields: list[str], older=None) -> tuple[list[dict], int, int]:
+def finished_rows(tasks: list[dict], csvs, fields: list[str], older=()) -> tuple[list[dict], int, int]:
     """The rows of ``tasks`` already in the CSVs ``csvs`` (the first CSV holding a task wins), in
-    task order, without running anything (a report of finished work).  ``older``: the columns of
-    an older version's CSVs, read too (their rows are of other physics by their ``config_key``).
+    task order, without running anything (a report of finished work).  ``older``: the column lists
+    of older versions' CSVs, read too (rows without a later column lack its key; rows of other
+    physics are told by their ``config_key``).
 
     Returns (rows, the number of tasks no CSV holds, the number of CSV rows that belong to no
     task: other factors, or other physics by their ``config_key``).
@@ -111,9 +112,9 @@ def add_report_only(ap, merge: bool = False) -> None:
                         help="with --report-only: more results CSVs of this experiment to report with it")
 
 
-def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, older=None, **run_kw) -> list[dict]:
+def collect(a, fn, tasks: list[dict], out_csv, fields: list[str], label: str, older=(), **run_kw) -> list[dict]:
     """``run_tasks`` or, with ``--report-only``, the finished rows only (see :func:`finished_rows`;
-    ``older``: the columns of an older version's CSVs, which a report reads);
+    ``older``: the column lists of older versions' CSVs, which a report reads);
     raises SystemExit with a message when a report finds nothing to report."""
     merge = list(getattr(a, "merge", []) or [])
     if merge and not a.report_only:

@@ -19,6 +19,7 @@ All times in seconds, lengths in metres.
 """
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field
 
@@ -57,6 +58,7 @@ class Pile:
         health: :class:`HealthReport` of pour, shake and settle.
         sim_time, wall_time: cost of making it (s).
         key: cache key.
+        fingerprint: a hash of ``qpos`` (see the property).
     """
 
     n_targets: int
@@ -69,6 +71,14 @@ class Pile:
     sim_time: float
     wall_time: float
     key: str = ""
+
+    @property
+    def fingerprint(self) -> str:
+        """The first 16 hex digits of the SHA-1 of ``qpos`` (float64 bytes): the same for the same
+        settled state, bit for bit.  The cache ``key`` names what was asked for (seed, counts,
+        physics); this names what the pour gave, which another machine may not reproduce from the
+        same key (session 35), so two results on one pile can be told from two on look-alikes."""
+        return hashlib.sha1(np.ascontiguousarray(self.qpos, dtype=np.float64).tobytes()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
