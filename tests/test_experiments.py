@@ -393,10 +393,11 @@ S35_COLUMNS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", 
                "picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s", "on_pile"]
 
 
-def test_pairing_leaves_out_twins_on_two_piles_poured_from_one_seed(tmp_path, capsys):
-    """Two rows of one task are one pile's only when their ``pile_sha`` agree: twins on two piles
-    (the seed poured again elsewhere) are counted and left out of the paired differences; twins
-    without a ``pile_sha`` (written before session 40) are kept and counted as not known."""
+def test_pairing_tells_twins_on_one_pile_from_twins_on_two_poured_from_one_seed(tmp_path, capsys):
+    """Two rows of one task are one pile's only when their ``pile_sha`` agree.  Pairs are by seed;
+    the report counts those on one pile, on two (the seed poured again elsewhere, or physics that
+    change the pile) and not known (rows written before session 40), and gives the difference over
+    the pairs on one pile when some are on two."""
     from tangle_gym.experiments import picking_grid as pg
 
     def row(key, ratio, replica, sha):
@@ -404,28 +405,31 @@ def test_pairing_leaves_out_twins_on_two_piles_poured_from_one_seed(tmp_path, ca
                  seed=str(replica), preset="default", config_key=key, picking_ratio=str(ratio))
         return r if sha is None else {**r, "pile_sha": sha}
 
-    new = [row("new", 0.5, 0, "aa"), row("new", 0.4, 1, "bb"), row("new", 0.3, 2, "cc")]
-    old = [row("old", 0.2, 0, "aa"), row("old", 0.0, 1, "b2"), row("old", 0.1, 2, None)]
-    assert [pg.same_pile(r, t) for r, t in pg.twins(new, old)] == [True, False, None]
-    assert pg.pile_counts(new, old) == {"same": 1, "other": 1, "unknown": 1}
-    n, m, _, _ = pg.paired(new, old)["all"]
-    assert n == 2 and m == pytest.approx((0.3 + 0.2) / 2)  # replica 1 (on two piles) left out
-    assert pg.paired(new[1:2], old) == {}
-    # from the command line: the twins in a CSV written before pile_sha, paired by seed and said so
-    path = tmp_path / "s39.csv"
+    new = [row("new", 0.5, 0, "aa"), row("new", 0.4, 1, "bb"), row("new", 0.3, 2, "cc"), row("new", 0.3, 3, "dd")]
+    old = [row("old", 0.2, 0, "aa"), row("old", 0.0, 1, "b2"), row("old", 0.1, 2, None), row("old", 0.2, 3, "dd")]
+    assert [pg.same_pile(r, t) for r, t in pg.twins(new, old)] == [True, False, None, True]
+    assert pg.pile_counts(new, old) == {"same": 2, "other": 1, "unknown": 1}
+    assert pg.paired(new, old)["all"][:2] == (4, pytest.approx((0.3 + 0.4 + 0.2 + 0.1) / 4))
+    assert pg.paired(new, old, one_pile=True)["all"][:2] == (2, pytest.approx((0.3 + 0.1) / 2))
+    assert pg.paired(new[1:3], old, one_pile=True) == {}
+    # from the command line, with pile_sha in the CSV
+    path = tmp_path / "s40.csv"
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, pg.TASK_FIELDS + pg.RESULT_FIELDS, extrasaction="ignore", restval="")
+        w.writeheader()
+        w.writerows(old)
+    assert pg.report_pairs(new, [path])["all"][0] == 4
+    out = capsys.readouterr().out
+    assert "all: +0.250 +-" in out and "2 pairs on one pile, 1 on two piles poured from one seed, 1 not known" in out
+    assert "on one pile: +0.200 +-" in out and "(2 pairs))" in out
+    # and in a CSV written before pile_sha: nothing known, nothing more said
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, S35_COLUMNS, extrasaction="ignore", restval="0")
         w.writeheader()
         w.writerows(old)
-    assert pg.report_pairs(new, [path])["all"][0] == 3
-    assert "0 pairs on one pile, 0 on two piles poured from one seed (left out), 3 not known" in capsys.readouterr().out
-    assert pg.report_pairs(new[1:2], [tmp_path / "s39.csv"])["all"][0] == 1
-    with path.open("w", newline="") as f:  # and with it: only replica 1's twin, on two piles
-        w = csv.DictWriter(f, pg.TASK_FIELDS + pg.RESULT_FIELDS, extrasaction="ignore", restval="0")
-        w.writeheader()
-        w.writerows(old[1:2])
-    assert pg.report_pairs(new, [path]) == {}
-    assert "no row has a twin of other physics on its pile" in capsys.readouterr().out
+    assert pg.report_pairs(new, [path])["all"][0] == 4
+    out = capsys.readouterr().out
+    assert "0 pairs on one pile, 0 on two piles poured from one seed, 4 not known" in out and "on one pile:" not in out
 
 
 def test_a_grid_csv_written_before_pile_sha_is_reported_and_never_appended_to(tmp_path, capsys):

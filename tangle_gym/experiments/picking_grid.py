@@ -13,7 +13,7 @@ touching nothing of the pile); the ``on_pile`` column counts the strands above t
 because they still touch it (session 35; the rows before it, counted by the rim alone, lack the
 column and are reported as other physics).  The ``pile_sha`` column (session 40) is the settled
 pile's fingerprint: the same seed poured on another machine may settle otherwise (session 35), and
-``--pair-with`` leaves out the pairs it shows to be on two piles.
+``--pair-with`` counts the pairs on one pile and on two, and gives the difference over those on one.
 
 Episodes spread over local worker processes (``--backend local``) or a Ray cluster
 (``--backend ray``, the ``distributed`` extra; ``$RAY_ADDRESS`` selects the cluster); every
@@ -341,18 +341,18 @@ def same_pile(row: dict, twin: dict) -> bool | None:
     return None if not a or not b else a == b
 
 
-def paired(rows, others, pair_key: str | None = None) -> dict:
+def paired(rows, others, pair_key: str | None = None, one_pile: bool = False) -> dict:
     """Paired differences of the picking ratio: each row of ``rows`` minus its twin in ``others``
-    (:func:`twins`).  A pair whose ``pile_sha`` shows two different piles (:func:`same_pile`: the
-    same seed poured again, e.g. on another machine) compares no pile with itself and is left out
-    (:func:`pile_counts` counts them); pairs without a ``pile_sha`` are kept, paired by seed.
+    (:func:`twins`), paired by seed.  ``one_pile``: only the pairs whose ``pile_sha`` show one
+    pile (:func:`same_pile`); the others compare two piles poured from one seed, which physics
+    that change the pile do by design and another machine may do by its rounding (session 35).
 
     Returns {group: (n pairs, mean difference, 95 % half-width (t), pairs moved by more than
     :data:`PAIR_FLIP`)} for "all", each target type and each (N_t, N_g) cell present (groups
     without pairs are left out).
     """
     pairs = [(r, float(r["picking_ratio"]) - float(t["picking_ratio"]))
-             for r, t in twins(rows, others, pair_key) if same_pile(r, t) is not False]
+             for r, t in twins(rows, others, pair_key) if not one_pile or same_pile(r, t)]
     groups = {"all": pairs}
     for tt in sorted({r["target_type"] for r, _ in pairs}):
         groups[tt] = [p for p in pairs if p[0]["target_type"] == tt]
@@ -367,8 +367,8 @@ def paired(rows, others, pair_key: str | None = None) -> dict:
 
 
 def pile_counts(rows, others, pair_key: str | None = None) -> dict:
-    """How many of the :func:`twins` are on one pile (``"same"``), on two (``"other"``, left out of
-    :func:`paired`) or not known (``"unknown"``: a row without ``pile_sha``), by :func:`same_pile`."""
+    """How many of the :func:`twins` are on one pile (``"same"``), on two (``"other"``) or not known
+    (``"unknown"``: a row without ``pile_sha``), by :func:`same_pile`."""
     verdicts = [same_pile(r, t) for r, t in twins(rows, others, pair_key)]
     return {"same": verdicts.count(True), "other": verdicts.count(False), "unknown": verdicts.count(None)}
 
@@ -385,22 +385,22 @@ def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
     try:
         res = paired(rows, others, pair_key)
         piles = pile_counts(rows, others, pair_key)
+        one = paired(rows, others, pair_key, one_pile=True).get("all") if piles["other"] else None
     except ValueError as e:  # twins of several physics: say so on the command line, no traceback
         raise SystemExit(f"--pair-with: {e}") from None
-    where = ", ".join(map(str, csvs))
-    piles_line = (f"  piles (by pile_sha): {piles['same']} pairs on one pile, {piles['other']} on two piles poured "
-                  f"from one seed (left out), {piles['unknown']} not known (a row without pile_sha: paired by seed)")
     if not res:
-        print(f"\npaired: no row has a twin of other physics on its pile in {where}")
-        if piles["other"]:
-            print(piles_line)
+        print(f"\npaired: no row has a twin of other physics in {', '.join(map(str, csvs))}")
         return res
     keys = sorted({o["config_key"] for o in others} - {r["config_key"] for r in rows})
     print(f"\npaired with the same tasks of other physics ({', '.join(keys if pair_key is None else [pair_key])}"
-          f" in {where}): these rows minus their twins, mean +- 95 % interval")
-    print(piles_line)
+          f" in {', '.join(map(str, csvs))}): these rows minus their twins, mean +- 95 % interval")
     for name, (n, m, h, flips) in res.items():
         print(f"  {name}: {m:+.3f} +- {h:.3f} ({n} pairs; {flips} moved by more than {PAIR_FLIP})")
+    print(f"  piles, by pile_sha: {piles['same']} pairs on one pile, {piles['other']} on two piles poured from one "
+          f"seed, {piles['unknown']} not known (a row without pile_sha)")
+    if piles["other"]:
+        print("  (two piles of one seed: physics that change the pile, or a machine that rounds otherwise; "
+              + ("on one pile: " + f"{one[1]:+.3f} +- {one[2]:.3f} ({one[0]} pairs))" if one else "no pair on one pile)"))
     return res
 
 
