@@ -393,7 +393,7 @@ S35_COLUMNS = ["grain_type", "target_type", "n_targets", "n_grains", "replica", 
                "picked", "picking_ratio", "grains_lifted", "healthy", "problems", "sim_s", "wall_s", "on_pile"]
 
 
-def test_pairing_tells_twins_on_one_pile_from_twins_on_two_poured_from_one_seed(tmp_path, capsys):
+def test_pairing_tells_twins_on_one_pile_from_twins_on_two_poured_from_one_seed(tmp_path, capsys, monkeypatch):
     """Two rows of one task are one pile's only when their ``pile_sha`` agree.  Pairs are by seed;
     the report counts those on one pile, on two (the seed poured again elsewhere, or physics that
     change the pile) and not known (rows written before session 40), and gives the difference over
@@ -407,7 +407,8 @@ def test_pairing_tells_twins_on_one_pile_from_twins_on_two_poured_from_one_seed(
 
     new = [row("new", 0.5, 0, "aa"), row("new", 0.4, 1, "bb"), row("new", 0.3, 2, "cc"), row("new", 0.3, 3, "dd")]
     old = [row("old", 0.2, 0, "aa"), row("old", 0.0, 1, "b2"), row("old", 0.1, 2, None), row("old", 0.2, 3, "dd")]
-    assert [pg.same_pile(r, t) for r, t in pg.twins(new, old)] == [True, False, None, True]
+    twins = pg.twins
+    assert [pg.same_pile(r, t) for r, t in twins(new, old)] == [True, False, None, True]
     assert pg.pile_counts(new, old) == {"same": 2, "other": 1, "unknown": 1}
     assert pg.paired(new, old)["all"][:2] == (4, pytest.approx((0.3 + 0.4 + 0.2 + 0.1) / 4))
     assert pg.paired(new, old, one_pile=True)["all"][:2] == (2, pytest.approx((0.3 + 0.1) / 2))
@@ -418,7 +419,10 @@ def test_pairing_tells_twins_on_one_pile_from_twins_on_two_poured_from_one_seed(
         w = csv.DictWriter(f, pg.TASK_FIELDS + pg.RESULT_FIELDS, extrasaction="ignore", restval="")
         w.writeheader()
         w.writerows(old)
+    calls = []
+    monkeypatch.setattr(pg, "twins", lambda *a, **k: calls.append(a) or twins(*a, **k))
     assert pg.report_pairs(new, [path])["all"][0] == 4
+    assert len(calls) == 1  # one report matches the twins once, for every figure it prints
     out = capsys.readouterr().out
     assert "all: +0.250 +-" in out and "2 pairs on one pile, 1 on two piles poured from one seed, 1 not known" in out
     assert "on one pile: +0.200 +-" in out and "(2 pairs))" in out

@@ -351,8 +351,13 @@ def paired(rows, others, pair_key: str | None = None, one_pile: bool = False) ->
     :data:`PAIR_FLIP`)} for "all", each target type and each (N_t, N_g) cell present (groups
     without pairs are left out).
     """
+    return paired_of(twins(rows, others, pair_key), one_pile)
+
+
+def paired_of(matched: list[tuple[dict, dict]], one_pile: bool = False) -> dict:
+    """:func:`paired` of pairs already matched by :func:`twins` (a report matches them once)."""
     pairs = [(r, float(r["picking_ratio"]) - float(t["picking_ratio"]))
-             for r, t in twins(rows, others, pair_key) if not one_pile or same_pile(r, t)]
+             for r, t in matched if not one_pile or same_pile(r, t)]
     groups = {"all": pairs}
     for tt in sorted({r["target_type"] for r, _ in pairs}):
         groups[tt] = [p for p in pairs if p[0]["target_type"] == tt]
@@ -369,7 +374,12 @@ def paired(rows, others, pair_key: str | None = None, one_pile: bool = False) ->
 def pile_counts(rows, others, pair_key: str | None = None) -> dict:
     """How many of the :func:`twins` are on one pile (``"same"``), on two (``"other"``) or not known
     (``"unknown"``: a row without ``pile_sha``), by :func:`same_pile`."""
-    verdicts = [same_pile(r, t) for r, t in twins(rows, others, pair_key)]
+    return pile_counts_of(twins(rows, others, pair_key))
+
+
+def pile_counts_of(matched: list[tuple[dict, dict]]) -> dict:
+    """:func:`pile_counts` of pairs already matched by :func:`twins`."""
+    verdicts = [same_pile(r, t) for r, t in matched]
     return {"same": verdicts.count(True), "other": verdicts.count(False), "unknown": verdicts.count(None)}
 
 
@@ -383,11 +393,11 @@ def report_pairs(rows, csvs, pair_key: str | None = None) -> dict:
         _check_header(path, TASK_FIELDS + RESULT_FIELDS, OLDER_COLUMNS)
         others += read_rows(path)
     try:
-        res = paired(rows, others, pair_key)
-        piles = pile_counts(rows, others, pair_key)
-        one = paired(rows, others, pair_key, one_pile=True).get("all") if piles["other"] else None
+        matched = twins(rows, others, pair_key)
     except ValueError as e:  # twins of several physics: say so on the command line, no traceback
         raise SystemExit(f"--pair-with: {e}") from None
+    res, piles = paired_of(matched), pile_counts_of(matched)
+    one = paired_of(matched, one_pile=True).get("all") if piles["other"] else None
     if not res:
         print(f"\npaired: no row has a twin of other physics in {', '.join(map(str, csvs))}")
         return res
