@@ -487,8 +487,14 @@ def test_health_monitor_flags_bad_states():
     mujoco.mj_forward(sc.model, d)
     mon.begin(d, "escaped")
     h = mon.end(d)
-    assert h.escaped == 1 and h.escaped_bodies == "g0 at (1.000, 0.000, 0.010)", h
-    assert HealthReport([h]).problems == ["escaped: escaped=1 (g0 at (1.000, 0.000, 0.010))"]
+    assert h.escaped == 1 and h.escaped_bodies == "g0 at (1.000, 0.000, 0.010) moving 0.000 m/s", h
+    assert HealthReport([h]).problems == ["escaped: escaped=1 (g0 at (1.000, 0.000, 0.010) moving 0.000 m/s)"]
+    d.qvel[sc.grain_dadr[0]:sc.grain_dadr[0] + 3] = [0.0, 3.0, -4.0]  # one still flying out: its speed is named
+    mujoco.mj_forward(sc.model, d)
+    mon.begin(d, "escaped")
+    h = mon.end(d)
+    assert h.escaped_bodies == "g0 at (1.000, 0.000, 0.010) moving 5.000 m/s", h
+    d.qvel[:] = 0
     five = build_scene(CFG, [GrainSpec(0)] * 5)  # the report names the first three, counts the rest
     d5 = mujoco.MjData(five.model)
     for k, q in enumerate(five.grain_qadr):
@@ -497,8 +503,8 @@ def test_health_monitor_flags_bad_states():
     m5 = HealthMonitor(five)
     m5.begin(d5, "escaped")
     h5 = m5.end(d5)
-    assert h5.escaped == 5 and h5.escaped_bodies == ("g0 at (0.000, 0.700, 0.010), g1 at (0.100, 0.700, 0.010), "
-                                                    "g2 at (0.200, 0.700, 0.010) and 2 more"), h5
+    assert h5.escaped == 5 and h5.escaped_bodies == ("g0 at (0.000, 0.700, 0.010) moving 0.000 m/s, g1 at (0.100, 0.700, 0.010) moving 0.000 m/s, "
+                                                    "g2 at (0.200, 0.700, 0.010) moving 0.000 m/s and 2 more"), h5
     d.qpos[a:a + 3] = [CFG.container.diameter / 2 + 0.001, 0, 0.01]  # inside the wall ring
     mujoco.mj_forward(sc.model, d)
     mon.begin(d, "wall")

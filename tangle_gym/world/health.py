@@ -59,7 +59,8 @@ class PhaseHealth:
     speed_blowup: bool = False
     escaped: int = 0
     #: the first few bodies outside the world box at the end of the phase, by name with their
-    #: position (m): ``g28 at (-0.501, -0.035, -0.003)``; empty when none escaped
+    #: position (m) and speed (m/s): ``g28 at (-0.501, -0.035, -0.003) moving 0.000 m/s``; empty when
+    #: none escaped (rows before session 45 name the position only)
     escaped_bodies: str = ""
     below_floor: int = 0
     grains_in_wall: int = 0
@@ -228,6 +229,15 @@ class HealthMonitor:
         """Body ``b``'s name (``t3_5``, ``g7``, ...), or ``body<b>`` for an unnamed one."""
         return mujoco.mj_id2name(self.scene.model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
 
+    def _escape_label(self, data, b: int, x) -> str:
+        """``g145 at (-0.480, 0.544, -0.003) moving 0.000 m/s``: an escaped body's name, position (m)
+        and speed (m/s, of its frame's origin) at the end of the phase.  The speed tells a body
+        at rest outside the box (a grain that fell off the magnet and rolled or slid out on the
+        floor plane, which is unbounded for collisions) from one still flying out."""
+        v = np.zeros(6)
+        mujoco.mj_objectVelocity(self.scene.model, data, mujoco.mjtObj.mjOBJ_BODY, b, v, 0)
+        return f"{self.body_label(b)} at ({x[0]:.3f}, {x[1]:.3f}, {x[2]:.3f}) moving {np.linalg.norm(v[3:]):.3f} m/s"
+
     def begin(self, data, phase: str):
         self._phase = PhaseHealth(phase, penetration_reading=self.cfg.penetration_depth)
         self._deepest = self._geo_deepest = None
@@ -327,7 +337,7 @@ class HealthMonitor:
         if np.all(np.isfinite(x)):
             outside = (np.abs(x[:, 0]) > c.world_half_width) | (np.abs(x[:, 1]) > c.world_half_width) | (x[:, 2] > c.world_height)
             p.escaped = int(outside.sum())
-            p.escaped_bodies = ", ".join(f"{self.body_label(int(self.dyn_bodies[i]))} at ({x[i, 0]:.3f}, {x[i, 1]:.3f}, {x[i, 2]:.3f})"
+            p.escaped_bodies = ", ".join(self._escape_label(data, int(self.dyn_bodies[i]), x[i])
                                          for i in np.flatnonzero(outside)[:_NAMED_ESCAPES])
             if p.escaped > _NAMED_ESCAPES:
                 p.escaped_bodies += f" and {p.escaped - _NAMED_ESCAPES} more"
