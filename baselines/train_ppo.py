@@ -19,6 +19,7 @@ import json
 import random
 import textwrap
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -128,7 +129,11 @@ def train(args: Args):
         EvalAgainstScripted(),
     ])
     t0 = time.perf_counter()
-    model.learn(total_timesteps=args.total_timesteps, callback=callbacks, progress_bar=args.progress_bar)
+    with warnings.catch_warnings():
+        # SB3's progress bar is tqdm's rich one, which warns "rich is experimental/alpha" on every
+        # run (tqdm.TqdmExperimentalWarning): noise to a user who asked for a bar
+        warnings.filterwarnings("ignore", message="rich is experimental")
+        model.learn(total_timesteps=args.total_timesteps, callback=callbacks, progress_bar=args.progress_bar)
     wall = time.perf_counter() - t0
     model.save(out / "model.zip")
     if args.normalize_obs:  # evaluate.load_policy finds it beside the model
@@ -140,6 +145,7 @@ def train(args: Args):
     print(json.dumps({k: v for k, v in summary.items() if k != "args"}))
     envs.close()
     probe.close()
+    model.logger.close()  # flush and close SB3's progress.csv (and TensorBoard events)
     plot_learning_curve(out)
     return model, summary
 
