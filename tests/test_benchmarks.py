@@ -669,3 +669,60 @@ def test_pick_variants_start_every_pick_from_the_same_pile(tmp_path, capsys):
         assert next(iter(f)).strip().split(",") == FIELDS and len(f.readlines()) == 6
     with pytest.raises(SystemExit, match="targets or the container"):
         main(["--preset", p, "--variants", p + ",targets.n_links=6", "--nt", "3", "--ng", "3"])
+
+
+def test_maximal_strands_twin_starts_from_the_worlds_very_state(capsys):
+    """The maximal-coordinate probe's twin: same link masses, every link's pose and velocity mapped
+    exactly from a state of the world; its bending torques vanish at rest and oppose a bend."""
+    import mujoco
+    from maximal_strands import ExplicitBending, build_twin, main, map_state
+
+    from tangle_gym.geometry import GrainSpec
+    from tangle_gym.world import PickParams, default_config
+
+    w = World(default_config("fast"))
+    pile = w.pile(0, "spiky", 3)
+    scene = w.scene(pile, PickParams(GrainSpec(4), grain_count=2))
+    m0 = scene.model
+    d0 = mujoco.MjData(m0)
+    rng = np.random.default_rng(0)
+    d0.qpos[:scene.n_target_qpos] = pile.qpos  # the settled strands (the grains wait at the origin)
+    d0.qvel[:] = rng.normal(0, 0.1, m0.nv)
+    state = (d0.qpos.copy(), d0.qvel.copy(), d0.mocap_pos.copy(), d0.xfrc_applied.copy())
+    mujoco.mj_forward(m0, d0)
+    for bending in (False, True):
+        m, ids = build_twin(scene, bending)
+        joints = int((m0.body_parentid[scene.target_bodies] != 0).sum())  # a link with a parent link
+        assert m.neq == (2 if bending else 1) * joints
+        np.testing.assert_allclose(m.body_mass[ids], m0.body_mass[scene.target_bodies])
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:], d.mocap_pos[:], d.xfrc_applied[:] = map_state(scene, m, ids, state)
+        mujoco.mj_forward(m, d)
+        np.testing.assert_allclose(d.xpos[ids], d0.xpos[scene.target_bodies], atol=1e-12)
+        v0, v1 = np.zeros(6), np.zeros(6)
+        for b0, b1 in zip(scene.target_bodies.ravel(), ids.ravel()):
+            mujoco.mj_objectVelocity(m0, d0, mujoco.mjtObj.mjOBJ_BODY, b0, v0, 0)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b1, v1, 0)
+            np.testing.assert_allclose(v1, v0, atol=1e-9)
+    m, ids = build_twin(scene, False)
+    bend = ExplicitBending(scene, m, ids)
+    d = mujoco.MjData(m)  # qpos0: every strand in its rest shape, at rest
+    bend(m, d)
+    assert np.abs(d.xfrc_applied[ids, 3:]).max() < 1e-12
+    # turn a tip link (a child, no link's parent) by 0.1 rad about the world's z: the torque on it is
+    # -k * 0.1 about z, and its parent takes the opposite
+    k = next(i for i, c in enumerate(bend.c) if c not in set(bend.p.tolist()))
+    c = bend.c[k]
+    qa = m.jnt_qposadr[m.body_jntadr[c]]
+    q = np.zeros(4)
+    mujoco.mju_mulQuat(q, np.array([np.cos(0.05), 0, 0, np.sin(0.05)]), d.qpos[qa + 3:qa + 7].copy())
+    d.qpos[qa + 3:qa + 7] = q
+    mujoco.mj_kinematics(m, d)
+    bend.base = None
+    bend(m, d)
+    assert d.xfrc_applied[c, 5] == pytest.approx(-bend.k * 0.1, rel=1e-6)
+    np.testing.assert_allclose(d.xfrc_applied[bend.p[k], 3:], -d.xfrc_applied[c, 3:], atol=1e-15)
+    main(["--preset", "fast", "--nt", "3", "--ng", "2", "--steps", "2", "--repeats", "1"])
+    rows = [ln.split() for ln in capsys.readouterr().out.splitlines()
+            if ln.split()[:1] and ln.split()[0] in ("drop", "approach", "lift", "hold")]
+    assert len(rows) == 16 and all(r[-1] == "0" for r in rows)  # 4 phases x 4 models, no warning
