@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import mujoco
@@ -39,13 +38,20 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_world import preset_config  # noqa: E402
+from step_profile import PHASES, phase_states, time_steps  # noqa: E402
 
 from tangle_gym.geometry import GrainSpec  # noqa: E402
 from tangle_gym.world import PickParams, World  # noqa: E402
 from tangle_gym.world.scene import _add_container, _add_grain, _add_magnet, new_spec  # noqa: E402
 
-T = mujoco.mjtTimer
-PHASES = ("drop", "approach", "lift", "hold")
+
+
+def joint_spring(scene):
+    """The world's strand joint stiffness k (N m/rad) and damping b (N m s/rad), from its compiled model."""
+    m0 = scene.model
+    b = next(int(x) for x in scene.target_bodies.ravel() if m0.body_parentid[x] != 0)  # a jointed link
+    j = m0.body_jntadr[b]
+    return float(m0.jnt_stiffness[j]), float(m0.dof_damping[m0.jnt_dofadr[j]])
 
 
 def build_twin(scene, bending: bool):
@@ -71,7 +77,7 @@ def build_twin(scene, bending: bool):
                 ng.solref, ng.solimp = m0.geom_solref[g].tolist(), m0.geom_solimp[g].tolist()
                 ng.margin, ng.gap = float(m0.geom_margin[g]), float(m0.geom_gap[g])
     tc = cfg.targets
-    k = tc.bending_stiffness / tc.link_length if scene.target_type != "spiky" else tc.spiky_bending_stiffness / tc.link_length
+    k = joint_spring(scene)[0]
     for chain in scene.target_bodies:
         for b in chain:
             p = int(m0.body_parentid[b])
@@ -148,9 +154,8 @@ class ExplicitBending:
     """
 
     def __init__(self, scene, m, ids):
-        m0, tc = scene.model, scene.cfg.targets
-        self.k = (tc.spiky_bending_stiffness if scene.target_type == "spiky" else tc.bending_stiffness) / tc.link_length
-        self.b = self.k * tc.damping_time
+        m0 = scene.model
+        self.k, self.b = joint_spring(scene)
         d0 = mujoco.MjData(m0)
         mujoco.mj_kinematics(m0, d0)
         pairs = [(ids[i, j], ids[i, list(chain).index(m0.body_parentid[b])])
@@ -186,25 +191,12 @@ class ExplicitBending:
         d.xfrc_applied[:] = x
 
 
-def time_steps(m, state, steps, hook=None):
-    d = mujoco.MjData(m)
-    d.qpos[:], d.qvel[:], d.mocap_pos[:], d.xfrc_applied[:] = state
-    mujoco.mj_forward(m, d)
-    for t in d.timer:
-        t.duration, t.number = 0, 0
-    t0 = time.perf_counter()
-    if hook is None:
-        mujoco.mj_step(m, d, nstep=steps)
-    else:  # the hook's own time counts
-        hook = hook()
-        for _ in range(steps):
-            hook(m, d)
-            mujoco.mj_step(m, d)
-    ms = (time.perf_counter() - t0) / steps * 1000
-    per = [d.timer[int(k)].duration / max(d.timer[int(k)].number, 1) * 1000
-           for k in (T.mjTIMER_POS_COLLISION, T.mjTIMER_POS_PROJECT, T.mjTIMER_CONSTRAINT)]
+def timed(m, state, steps, hook=None):
+    """:func:`step_profile.time_steps` with a fresh hook from ``hook()`` (its time counts).  Returns
+    (ms a step, the data, [collision, projection, solver] ms a call, warnings + non-finite qacc)."""
+    ms, d, per = time_steps(m, state, steps, hook=None if hook is None else hook())
     bad = sum(w.number for w in d.warning) + int(not np.isfinite(d.qacc).all())
-    return ms, d, per, bad
+    return ms, d, list(per.values()), bad
 
 
 def joint_gap(m, d, m0, ids):
@@ -237,15 +229,8 @@ def main(argv=None):
     w = World(cfg, cache_dir=a.cache_dir) if a.cache_dir else World(cfg)
     pile = w.pile(0, a.target_type, a.nt)
     params = PickParams(GrainSpec(4), grain_count=a.ng)
-    frames = {}
-
-    def obs(phase, scene, data):
-        frames.setdefault(phase, []).append((data.qpos.copy(), data.qvel.copy(), data.mocap_pos.copy(),
-                                             data.xfrc_applied.copy()))
-
     scene = w.scene(pile, params)
-    res = w.pick(pile, params, seed=0, observer=obs)
-    states = {ph: frames[ph][len(frames[ph]) // 2] for ph in PHASES}
+    states, res = phase_states(w, pile, params)
     m0 = scene.model
     twins = {"reduced (the world)": (m0, None, None)}
     for label, bending in (("connect", False), ("connect+weld", True)):
@@ -263,8 +248,8 @@ def main(argv=None):
         base = None
         for label, (m, ids, hook) in twins.items():
             st = states[phase] if ids is None else map_state(scene, m, ids, states[phase])
-            time_steps(m, st, 5, hook)  # warm-up: the first run from a state is slower (caches)
-            runs = [time_steps(m, st, a.steps, hook) for _ in range(a.repeats)]
+            timed(m, st, 5, hook)  # warm-up: the first run from a state is slower (caches)
+            runs = [timed(m, st, a.steps, hook) for _ in range(a.repeats)]
             ms = float(np.median([r[0] for r in runs]))
             _, d, per, bad = runs[-1]
             base = ms if base is None else base

@@ -38,7 +38,25 @@ from tangle_gym.world.scene import _SOLVERS  # noqa: E402
 T = mujoco.mjtTimer
 
 
-def _time(m, state, steps, threads=0):
+PHASES = ("drop", "approach", "lift", "hold")
+
+
+def phase_states(world, pile, params, seed=0):
+    """Run one pick; return {phase: (qpos, qvel, mocap_pos, xfrc_applied)} from the middle of each phase."""
+    frames = {}
+
+    def obs(phase, scene, data):
+        frames.setdefault(phase, []).append((data.qpos.copy(), data.qvel.copy(), data.mocap_pos.copy(),
+                                             data.xfrc_applied.copy()))
+
+    res = world.pick(pile, params, seed=seed, observer=obs)
+    return {ph: frames[ph][len(frames[ph]) // 2] for ph in PHASES}, res
+
+
+def time_steps(m, state, steps, threads=0, hook=None):
+    """Step ``steps`` steps of ``m`` from ``state``.  Returns (ms a step, the data, {timer: ms a call}).
+
+    ``hook(m, d)``, where given, runs before every step and its time counts."""
     d = mujoco.MjData(m)
     if threads:
         mujoco.mju_threadpool(d, threads)  # MuJoCo's engine-internal pool (collision, islands)
@@ -47,7 +65,12 @@ def _time(m, state, steps, threads=0):
     for t in d.timer:
         t.duration, t.number = 0, 0
     t0 = time.perf_counter()
-    mujoco.mj_step(m, d, nstep=steps)
+    if hook is None:
+        mujoco.mj_step(m, d, nstep=steps)
+    else:
+        for _ in range(steps):
+            hook(m, d)
+            mujoco.mj_step(m, d)
     ms = (time.perf_counter() - t0) / steps * 1000
     per = {k: d.timer[int(getattr(T, k))].duration / max(d.timer[int(getattr(T, k))].number, 1) * 1000
            for k in ("mjTIMER_POS_COLLISION", "mjTIMER_POS_PROJECT", "mjTIMER_CONSTRAINT")}
@@ -73,13 +96,6 @@ def main(argv=None):
     w = World(cfg)
     pile = w.pile(0, a.target_type, a.nt)
     params = PickParams(GrainSpec(4), grain_count=a.ng)
-    frames = {}
-
-    def obs(phase, scene, data):
-        frames.setdefault(phase, []).append((data.qpos.copy(), data.qvel.copy(), data.mocap_pos.copy(),
-                                             data.xfrc_applied.copy()))
-
-    phases = ("drop", "approach", "lift", "hold")
     scene = w.scene(pile, params)
     m = scene.model
     if a.load_states:
@@ -87,15 +103,14 @@ def main(argv=None):
             if tuple(z["shape"]) != (m.nq, m.nv, m.nmocap):
                 raise SystemExit(f"{a.load_states}: states of another scene (nq, nv, nmocap = {tuple(z['shape'])}, "
                                  f"this one {(m.nq, m.nv, m.nmocap)})")
-            states = {ph: tuple(z[f"{ph}_{k}"] for k in range(4)) for ph in phases}
+            states = {ph: tuple(z[f"{ph}_{k}"] for k in range(4)) for ph in PHASES}
             source = f"states from {a.load_states} (saved by MuJoCo {z['mujoco']})"
     else:
-        w.pick(pile, params, seed=0, observer=obs)
-        states = {ph: frames[ph][len(frames[ph]) // 2] for ph in phases}
+        states = phase_states(w, pile, params)[0]
         source = "states from the middle of each phase of this run's pick (seed 0)"
     if a.save_states:
         np.savez(a.save_states, shape=np.array([m.nq, m.nv, m.nmocap]), mujoco=mujoco.__version__,
-                 **{f"{ph}_{k}": x for ph in phases for k, x in enumerate(states[ph])})
+                 **{f"{ph}_{k}": x for ph in PHASES for k, x in enumerate(states[ph])})
     grains, targets = set(scene.grain_geoms.tolist()), set(scene.target_geoms.tolist())
 
     def kind(g):
@@ -107,9 +122,9 @@ def main(argv=None):
     print(f"{'phase':>9} {'ms/step':>8} {'contacts':>8} {'rows':>6} {'collision':>9} {'projection':>10} {'solver':>7} "
           f"{'J nnz':>6} {'AR nnz':>6}")
     sparse = mujoco.mj_isSparse(m)
-    for phase in phases:
+    for phase in PHASES:
         st = states[phase]
-        ms, d, per = _time(m, st, a.steps)
+        ms, d, per = time_steps(m, st, a.steps)
         nnz = [f"{float(x[:d.nefc].mean()):>6.1f}" if sparse and d.nefc else f"{'n/a':>6}"
                for x in (d.efc_J_rownnz, d.efc_AR_rownnz)]
         print(f"{phase:>9} {ms:>8.2f} {d.ncon:>8} {d.nefc:>6} {per['mjTIMER_POS_COLLISION']:>9.2f} "
@@ -118,8 +133,8 @@ def main(argv=None):
         print(f"{'':>9} contacts by pair: " + ", ".join(f"{p[0]}-{p[1]} {n}" for p, n in pairs.most_common()))
     if a.options:
         st = states["approach"]
-        _time(m, st, a.steps)  # warm-up: the first run from a state is slower (caches), which biased the baseline
-        base = _time(m, st, a.steps)[0]
+        time_steps(m, st, a.steps)  # warm-up: the first run from a state is slower (caches), which biased the baseline
+        base = time_steps(m, st, a.steps)[0]
         print(f"\nsolver options from one approach state (ms/step; baseline {base:.2f}, same run):")
         D = mujoco.mjtDisableBit
         opts = [(f"iterations {k}", lambda mm, k=k: setattr(mm.opt, "iterations", k)) for k in (5, 10, 20, 40)]
@@ -141,11 +156,11 @@ def main(argv=None):
         for name, f in opts:
             m2 = m.__copy__()
             f(m2)
-            ms, d2, _ = _time(m2, st, a.steps)
+            ms, d2, _ = time_steps(m2, st, a.steps)
             bad = sum(w.number for w in d2.warning) + int(not np.isfinite(d2.qacc).all())
             print(f"  {name:>16}: {ms:6.2f}  ({ms / base:.2f}x)" + (f"  {bad} warnings / NaN" if bad else ""))
         for n in (1, 2):
-            ms = _time(m, st, a.steps, threads=n)[0]
+            ms = time_steps(m, st, a.steps, threads=n)[0]
             print(f"  {f'thread pool {n}':>16}: {ms:6.2f}  ({ms / base:.2f}x)")
 
 
